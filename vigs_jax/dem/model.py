@@ -1,0 +1,326 @@
+"""The DEM of a vibrated bed: state pytree, force evaluation and the time step.
+
+``build(scene)`` returns a :class:`DEM` whose functions are pure and jittable:
+``step(state, params)`` advances one DEM step; ``kick_drift``, ``maybe_rebuild``
+and ``force_kick`` are its three parts, exposed so that a vmapped batch can hoist
+the neighbour-list decision out of the vmap (one rebuild for the whole batch
+instead of a select that rebuilds every step).
+
+Integration is LIGGGHTS ``fix nve/sphere`` (velocity Verlet, I = 0.4 m r^2) with
+the layer moved as ``fix move wiggle``: y = y0 + a sin(2 pi f t_{n+1}) and
+v = a 2 pi f cos(...) set before the forces of step n+1 are computed.
+"""
+from __future__ import annotations
+
+import dataclasses as _dc
+import math
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax_md import dataclasses
+
+from . import neighbors as nb
+from .contact import contact_forces, elastic_energy, material
+from .geometry import wall_layer_sites
+
+# Error bits carried in State.error (checked on the host after each chunk).
+ERR_NEIGHBOR_OVERFLOW = 1
+ERR_NONFINITE = 2
+ERR_OVERLAP = 4
+ERR_ESCAPED = 8
+ERROR_TEXT = {
+    ERR_NEIGHBOR_OVERFLOW: "neighbour-list overflow",
+    ERR_NONFINITE: "non-finite particle position or velocity",
+    ERR_OVERLAP: "overlap above scene.max_overlap",
+    ERR_ESCAPED: "a particle left the container",
+}
+
+# Columns of State.counts / the new-contact series (paper Fig. 8).
+COUNT_COLUMNS = ("vibrating_wall", "particle_low", "particle_high", "side_wall", "lids")
+
+
+@dataclasses.dataclass
+class State:
+    """DEM state (a pytree; capacities are static shapes).
+
+    pos, vel, omega: (N, 3) free spheres [m, m/s, rad/s].
+    force, torque: (N, 3) contact force [N] and torque [N m] from the last evaluation.
+    phase: (2,) wall phase in cycles (f t mod 1) and its Kahan compensation.
+    step: () int32 step counter.
+    nbr: jax-md NeighborList over free + layer spheres, capacity C.
+    pair_shear: (C, 3) tangential history [m]; pair_roll: (C, 3) EPSD2 torque or None.
+    pair_touch: (C,) bool contact flag of the previous step.
+    wall_shear: (3N, 3), wall_roll: (3N, 3) or None, wall_touch: (3N,) — the same
+      for the side wall, bottom lid and top lid (rows wall*N + i).
+    counts: (5,) int32 new contacts since the last reset (COUNT_COLUMNS).
+    error: () int32 OR of ERR_* bits.
+    """
+
+    pos: jnp.ndarray
+    vel: jnp.ndarray
+    omega: jnp.ndarray
+    force: jnp.ndarray
+    torque: jnp.ndarray
+    phase: jnp.ndarray
+    step: jnp.ndarray
+    nbr: Any
+    pair_shear: jnp.ndarray
+    pair_roll: Any
+    pair_touch: jnp.ndarray
+    wall_shear: jnp.ndarray
+    wall_roll: Any
+    wall_touch: jnp.ndarray
+    counts: jnp.ndarray
+    error: jnp.ndarray
+
+
+def sphere_mass(density, radius):
+    return density * (4.0 / 3.0) * math.pi * radius**3
+
+
+@_dc.dataclass(frozen=True, eq=False)
+class DEM:
+    """Pure functions of one scene (see module docstring); hashed by identity."""
+
+    scene: Any
+    wall_sites: np.ndarray  # (Nw, 3) layer centres at zero displacement [m]
+    spec: nb.ListSpec
+    nbr_fns: Any
+
+    @property
+    def n_wall(self) -> int:
+        return self.wall_sites.shape[0]
+
+    @property
+    def dtype(self):
+        return jnp.dtype(self.scene.dtype)
+
+    # ---- geometry of the moving layer -------------------------------------
+    def wall_offset(self, phase, params):
+        """Layer displacement [m] and velocity [m/s] at a phase (cycles)."""
+        arg = 2.0 * jnp.pi * phase[0]
+        return params.amplitude * jnp.sin(arg), params.amplitude * 2.0 * jnp.pi * params.frequency * jnp.cos(arg)
+
+    def all_positions(self, pos, phase, params):
+        """(N + Nw, 3) positions of free then layer spheres."""
+        if self.n_wall == 0:
+            return pos
+        y, _ = self.wall_offset(phase, params)
+        w = jnp.asarray(self.wall_sites, pos.dtype) + jnp.array([0.0, 1.0, 0.0], pos.dtype) * y
+        return jnp.concatenate([pos, w], axis=0)
+
+    # ---- construction -------------------------------------------------------
+    def init_state(self, pos, params, vel=None, omega=None, extra_capacity: int = 0) -> State:
+        """A state at rest (unless vel/omega given) with a freshly allocated list (host call)."""
+        dt = self.dtype
+        n = self.scene.n_particles
+        pos = jnp.asarray(pos, dt)
+        zeros = jnp.zeros((n, 3), dt)
+        phase = jnp.zeros((2,), dt)
+        nbr = self.nbr_fns.allocate(nb.to_box(self.spec, self.all_positions(pos, phase, params)),
+                                    extra_capacity=extra_capacity)
+        cap = nbr.idx.shape[1]
+        roll = self.scene.rolling_model == "epsd2"
+        state = State(
+            pos=pos, vel=zeros if vel is None else jnp.asarray(vel, dt),
+            omega=zeros if omega is None else jnp.asarray(omega, dt),
+            force=zeros, torque=zeros, phase=phase, step=jnp.zeros((), jnp.int32), nbr=nbr,
+            pair_shear=jnp.zeros((cap, 3), dt), pair_roll=jnp.zeros((cap, 3), dt) if roll else None,
+            pair_touch=jnp.zeros((cap,), bool),
+            wall_shear=jnp.zeros((3 * n, 3), dt), wall_roll=jnp.zeros((3 * n, 3), dt) if roll else None,
+            wall_touch=jnp.zeros((3 * n,), bool), counts=jnp.zeros((5,), jnp.int32),
+            error=jnp.zeros((), jnp.int32))
+        # Forces of the initial configuration, without counting them as new contacts.
+        state = self.evaluate(state, params)
+        return state.set(counts=jnp.zeros((5,), jnp.int32))
+
+    def reallocate(self, state: State, params, factor: float = 1.5) -> State:
+        """A copy of ``state`` with a list of ``factor`` x more capacity (host call).
+
+        Used by the driver after an overflow; the history is carried over by
+        partner identity.
+        """
+        allpos = self.all_positions(state.pos, state.phase, params)
+        cap = state.nbr.idx.shape[1]
+        new = self.nbr_fns.allocate(nb.to_box(self.spec, allpos))
+        extra = max(0, int(math.ceil(cap * factor)) - new.idx.shape[1])
+        if extra:
+            new = self.nbr_fns.allocate(nb.to_box(self.spec, allpos),
+                                        extra_capacity=int(math.ceil(extra / self.spec.n_total)))
+        hist = nb.remap_history(state.nbr.idx, new.idx, self.spec.n_total, self._pair_history(state))
+        return self._with_pair_history(state.set(nbr=new), hist)
+
+    # ---- the step -------------------------------------------------------------
+    def kick_drift(self, state: State, params) -> State:
+        """First half-kick and drift; the layer phase advances to t_{n+1}."""
+        dt = params.dt
+        m = sphere_mass(params.density, self.scene.radius)
+        inertia = 0.4 * m * self.scene.radius**2
+        acc = state.force / m + params.gravity
+        vel = state.vel + 0.5 * dt * acc
+        omega = state.omega + 0.5 * dt * state.torque / inertia
+        pos = state.pos + dt * vel
+        # Kahan-compensated phase keeps sin(2 pi f t) accurate in float32 over 1e6+ steps.
+        y = params.frequency * dt - state.phase[1]
+        t = state.phase[0] + y
+        comp = (t - state.phase[0]) - y
+        t_wrapped = t - jnp.floor(t)
+        phase = jnp.stack([t_wrapped, comp])
+        return state.set(pos=pos, vel=vel, omega=omega, phase=phase, step=state.step + 1)
+
+    def needs_rebuild(self, state: State, params) -> jnp.ndarray:
+        return nb.needs_rebuild(self.spec, state.nbr, self.all_positions(state.pos, state.phase, params))
+
+    def rebuild(self, state: State, params) -> State:
+        """Rebuild the list now (jax-md still skips spheres that did not move enough)."""
+        allpos = self.all_positions(state.pos, state.phase, params)
+        new = self.nbr_fns.update(nb.to_box(self.spec, allpos), state.nbr)
+        hist = nb.remap_history(state.nbr.idx, new.idx, self.spec.n_total, self._pair_history(state))
+        return self._with_pair_history(state.set(nbr=new), hist)
+
+    def maybe_rebuild(self, state: State, params) -> State:
+        return jax.lax.cond(self.needs_rebuild(state, params), lambda s: self.rebuild(s, params),
+                            lambda s: s, state)
+
+    def force_kick(self, state: State, params) -> State:
+        """Forces at t_{n+1} and the second half-kick."""
+        state = self.evaluate(state, params)
+        dt = params.dt
+        m = sphere_mass(params.density, self.scene.radius)
+        inertia = 0.4 * m * self.scene.radius**2
+        vel = state.vel + 0.5 * dt * (state.force / m + params.gravity)
+        omega = state.omega + 0.5 * dt * state.torque / inertia
+        bad = ~(jnp.all(jnp.isfinite(state.pos)) & jnp.all(jnp.isfinite(vel)))
+        return state.set(vel=vel, omega=omega, error=state.error | jnp.where(bad, ERR_NONFINITE, 0))
+
+    def step(self, state: State, params) -> State:
+        """One DEM step (pure; jit, vmap and grad apply)."""
+        state = self.kick_drift(state, params)
+        state = self.maybe_rebuild(state, params)
+        return self.force_kick(state, params)
+
+    # ---- forces ---------------------------------------------------------------
+    def evaluate(self, state: State, params) -> State:
+        """Contact forces/torques at the state's positions; updates histories and counts."""
+        sc = self.scene
+        n, ntot = sc.n_particles, self.spec.n_total
+        dtp = state.pos.dtype
+        rad = jnp.asarray(sc.radius, dtp)
+        m = sphere_mass(params.density, sc.radius)
+        mat = material(params.youngs_modulus, params.poisson_ratio, params.restitution,
+                       params.friction, params.rolling_friction)
+        kw = dict(rolling_model=sc.rolling_model, limit_force=sc.limit_force,
+                  tangential_damping=sc.tangential_damping)
+
+        # Sphere-sphere and sphere-layer pairs from the list.
+        allpos = self.all_positions(state.pos, state.phase, params)
+        _, wall_v = self.wall_offset(state.phase, params)
+        allvel = jnp.concatenate([state.vel, jnp.zeros((self.n_wall, 3), dtp).at[:, 1].set(wall_v)]) \
+            if self.n_wall else state.vel
+        allomega = jnp.concatenate([state.omega, jnp.zeros((self.n_wall, 3), dtp)]) if self.n_wall else state.omega
+        i, j = state.nbr.idx[0], state.nbr.idx[1]
+        valid = i < ntot
+        ii, jj = jnp.where(valid, i, 0), jnp.where(valid, j, 0)
+        dr = allpos[ii] - allpos[jj]
+        r2 = jnp.sum(dr * dr, axis=-1)
+        ok = valid & (r2 > 0)
+        r = jnp.sqrt(jnp.where(ok, r2, 1.0))
+        en = dr / r[:, None]
+        delta = jnp.where(ok, 2.0 * rad - r, -1.0)
+        ones = jnp.ones_like(delta)
+        out = contact_forces(delta, en, allvel[ii], allvel[jj], allomega[ii], allomega[jj],
+                             rad * ones, rad * ones, 0.5 * rad * ones, 0.5 * m * ones, False,
+                             state.pair_shear, state.pair_roll, mat, params.dt, **kw)
+        seg = jnp.where(valid, i, ntot)
+        segj = jnp.where(valid, j, ntot)
+        f_all = jnp.zeros((ntot + 1, 3), dtp).at[seg].add(out.force_i).at[segj].add(-out.force_i)
+        t_all = jnp.zeros((ntot + 1, 3), dtp).at[seg].add(out.torque_i).at[segj].add(out.torque_j)
+        force, torque = f_all[:n], t_all[:n]
+
+        # Side wall, bottom lid, top lid: every sphere against each (3N contacts).
+        x, y, z = state.pos[:, 0], state.pos[:, 1], state.pos[:, 2]
+        rxz2 = x * x + z * z
+        rxz = jnp.sqrt(jnp.where(rxz2 > 0, rxz2, 1.0))
+        zero = jnp.zeros_like(x)
+        en_side = jnp.stack([-x / rxz, zero, -z / rxz], axis=-1)
+        en_bot = jnp.zeros_like(state.pos).at[:, 1].set(1.0)
+        d_side = jnp.where(rxz2 > 0, rxz + rad - sc.cyl_radius, -1.0)
+        d_bot = rad - y
+        d_top = y + rad - sc.cyl_height
+        w_delta = jnp.concatenate([d_side, d_bot, d_top])
+        w_en = jnp.concatenate([en_side, en_bot, -en_bot])
+        rep = lambda a: jnp.concatenate([a, a, a])
+        w1 = jnp.ones_like(w_delta)
+        wout = contact_forces(w_delta, w_en, rep(state.vel), jnp.zeros_like(w_en), rep(state.omega),
+                              jnp.zeros_like(w_en), rad * w1, rad * w1, rad * w1, m * w1, True,
+                              state.wall_shear, state.wall_roll, mat, params.dt, **kw)
+        force = force + wout.force_i.reshape(3, n, 3).sum(0)
+        torque = torque + wout.torque_i.reshape(3, n, 3).sum(0)
+
+        # New contacts (paper Fig. 8) and guards.
+        new_pair = out.touching & ~state.pair_touch
+        to_layer = j >= n
+        y_mid = 0.5 * (allpos[ii, 1] + allpos[jj, 1])
+        low = y_mid <= sc.count_split_height
+        new_wall = (wout.touching & ~state.wall_touch).reshape(3, n)
+        counts = state.counts + jnp.stack([
+            jnp.sum(new_pair & to_layer), jnp.sum(new_pair & ~to_layer & low),
+            jnp.sum(new_pair & ~to_layer & ~low), jnp.sum(new_wall[0]),
+            jnp.sum(new_wall[1]) + jnp.sum(new_wall[2])]).astype(jnp.int32)
+        max_delta = jnp.maximum(jnp.max(delta, initial=0.0), jnp.max(w_delta, initial=0.0))
+        escaped = jnp.any((rxz2 > sc.cyl_radius**2) | (y < 0) | (y > sc.cyl_height))
+        err = state.error
+        err = err | jnp.where(state.nbr.did_buffer_overflow != 0, ERR_NEIGHBOR_OVERFLOW, 0)
+        err = err | jnp.where(max_delta > sc.max_overlap * 2 * sc.radius, ERR_OVERLAP, 0)
+        err = err | jnp.where(escaped, ERR_ESCAPED, 0)
+        return state.set(force=force, torque=torque, pair_shear=out.shear, pair_roll=out.roll,
+                         pair_touch=out.touching, wall_shear=wout.shear, wall_roll=wout.roll,
+                         wall_touch=wout.touching, counts=counts, error=err.astype(jnp.int32))
+
+    # ---- observables ----------------------------------------------------------
+    def kinetic_energy(self, state: State, params):
+        """E_TK = sum 0.5 m |v|^2 over free spheres [J] (the paper's Eq. 17-18)."""
+        return 0.5 * sphere_mass(params.density, self.scene.radius) * jnp.sum(state.vel**2)
+
+    def rotational_energy(self, state: State, params):
+        m = sphere_mass(params.density, self.scene.radius)
+        return 0.5 * 0.4 * m * self.scene.radius**2 * jnp.sum(state.omega**2)
+
+    def potential_energy(self, state: State, params):
+        """Gravitational (zero at y = 0) plus Hertz elastic energy of all contacts [J]."""
+        sc = self.scene
+        m = sphere_mass(params.density, sc.radius)
+        mat = material(params.youngs_modulus, params.poisson_ratio, params.restitution,
+                       params.friction, params.rolling_friction)
+        grav = -m * jnp.sum(state.pos @ params.gravity)
+        allpos = self.all_positions(state.pos, state.phase, params)
+        i, j = state.nbr.idx
+        valid = i < self.spec.n_total
+        dr = allpos[jnp.where(valid, i, 0)] - allpos[jnp.where(valid, j, 0)]
+        delta = jnp.where(valid, 2 * sc.radius - jnp.sqrt(jnp.sum(dr * dr, -1) + 1e-300), -1.0)
+        e_pair = jnp.sum(elastic_energy(delta, 0.5 * sc.radius, mat.y_eff))
+        x, y, z = state.pos.T
+        w_delta = jnp.concatenate([jnp.sqrt(x * x + z * z) + sc.radius - sc.cyl_radius,
+                                   sc.radius - y, y + sc.radius - sc.cyl_height])
+        return grav + e_pair + jnp.sum(elastic_energy(w_delta, sc.radius, mat.y_eff))
+
+    # ---- helpers --------------------------------------------------------------
+    def _pair_history(self, state: State):
+        return (state.pair_shear, state.pair_roll, state.pair_touch)
+
+    def _with_pair_history(self, state: State, hist) -> State:
+        return state.set(pair_shear=hist[0], pair_roll=hist[1], pair_touch=hist[2])
+
+
+def build(scene) -> DEM:
+    """Static setup of a scene: layer lattice, list geometry and jax-md list functions."""
+    if scene.wall_layer:
+        xz = wall_layer_sites(scene.cyl_radius, scene.diameter)
+        sites = np.stack([xz[:, 0], np.full(len(xz), scene.wall_height), xz[:, 1]], axis=1)
+    else:
+        sites = np.zeros((0, 3))
+    spec = nb.list_spec(scene, len(sites))
+    return DEM(scene=scene, wall_sites=sites, spec=spec,
+               nbr_fns=nb.make_neighbor_fns(spec, scene.capacity_multiplier))

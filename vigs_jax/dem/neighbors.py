@@ -1,0 +1,125 @@
+"""Neighbour lists (jax-md) with contact history carried over by partner identity.
+
+The list holds free spheres first (0..N-1) then the vibrating-layer spheres
+(N..N+Nw-1), in jax-md's OrderedSparse format (each pair once, i < j). Layer-layer
+pairs are masked out before pruning: the layer is rigid, so they carry no contact
+and would only waste capacity. jax-md's cell list needs positions inside a box
+even in free space, so positions are shifted into [0, box) for the list only.
+"""
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax_md import partition, space
+
+
+class ListSpec(NamedTuple):
+    """Static description of the list: sizes, cutoff and the box shift."""
+
+    n_free: int
+    n_total: int
+    cutoff: float      # contact distance 2R [m]
+    skin: float        # [m]
+    box: np.ndarray    # (3,) [m]
+    shift: np.ndarray  # (3,) added to positions before binning [m]
+
+
+def list_spec(scene, n_wall: int) -> ListSpec:
+    margin = 2.0 * scene.diameter
+    lo = np.array([-scene.cyl_radius, 0.0, -scene.cyl_radius]) - margin
+    hi = np.array([scene.cyl_radius, scene.cyl_height, scene.cyl_radius]) + margin
+    return ListSpec(scene.n_particles, scene.n_particles + n_wall, 2.0 * scene.radius,
+                    scene.skin, hi - lo, -lo)
+
+
+def make_neighbor_fns(spec: ListSpec, capacity_multiplier: float) -> partition.NeighborListFns:
+    """jax-md OrderedSparse neighbour-list functions for the combined sphere set."""
+    displacement, _ = space.free()
+    n_free, n_total = spec.n_free, spec.n_total
+
+    def mask_layer_pairs(idx):
+        # idx: (n_total, K) candidate partners of each sphere; drop layer-layer.
+        row_is_wall = (jnp.arange(idx.shape[0]) >= n_free)[:, None]
+        return jnp.where(row_is_wall & (idx >= n_free) & (idx < n_total), n_total, idx)
+
+    return partition.neighbor_list(
+        displacement, jnp.asarray(spec.box), r_cutoff=spec.cutoff, dr_threshold=spec.skin,
+        capacity_multiplier=capacity_multiplier, format=partition.OrderedSparse,
+        custom_mask_function=mask_layer_pairs if n_total > n_free else None)
+
+
+def to_box(spec: ListSpec, pos):
+    """Positions as the cell list sees them: shifted, clipped into the box, no gradient."""
+    p = jax.lax.stop_gradient(pos) + jnp.asarray(spec.shift, pos.dtype)
+    return jnp.clip(p, 0.0, jnp.asarray(spec.box, pos.dtype) * (1 - 1e-6))
+
+
+def needs_rebuild(spec: ListSpec, nbr, pos) -> jnp.ndarray:
+    """Same test jax-md applies: any sphere moved more than skin/2 since the last build."""
+    d2 = jnp.sum((to_box(spec, pos) - nbr.reference_position) ** 2, axis=-1)
+    return jnp.any(d2 > (spec.skin / 2.0) ** 2)
+
+
+def pair_keys(idx, n_total: int):
+    """(C,) int keys i * n_total + j of a (2, C) pair array; empty slots sort last."""
+    return idx[0].astype(jnp.int32) * n_total + idx[1].astype(jnp.int32)
+
+
+def remap_history(old_idx, new_idx, n_total: int, arrays):
+    """Carry per-pair arrays from slots of ``old_idx`` to the same pairs in ``new_idx``.
+
+    Args:
+      old_idx, new_idx: (2, C_old), (2, C_new) int pair arrays (empty = n_total).
+      arrays: pytree of (C_old, ...) per-slot arrays (history, contact flags).
+    Returns:
+      the same pytree with leading size C_new; pairs new to the list get zeros.
+    """
+    k_old = pair_keys(old_idx, n_total)
+    order = jnp.argsort(k_old)
+    k_sorted = k_old[order]
+    k_new = pair_keys(new_idx, n_total)
+    pos = jnp.clip(jnp.searchsorted(k_sorted, k_new), 0, k_old.shape[0] - 1)
+    found = (k_sorted[pos] == k_new) & (new_idx[0] < n_total)
+    src = order[pos]
+
+    def take(a):
+        got = a[src]
+        mask = found.reshape(found.shape + (1,) * (a.ndim - 1))
+        return jnp.where(mask, got, jnp.zeros_like(got))
+
+    return jax.tree_util.tree_map(take, arrays)
+
+
+def update(spec: ListSpec, nbr_fns, nbr, pos, history):
+    """Rebuild the list if the skin requires it, carrying the history across.
+
+    Args:
+      nbr: jax-md NeighborList; pos: (n_total, 3) positions of all spheres [m].
+      history: pytree of per-slot arrays aligned with ``nbr.idx``.
+    Returns:
+      (nbr, history) — unchanged unless a rebuild happened.
+    """
+    def rebuild(args):
+        nbr, history = args
+        new = nbr_fns.update(to_box(spec, pos), nbr)
+        return new, remap_history(nbr.idx, new.idx, spec.n_total, history)
+
+    return jax.lax.cond(needs_rebuild(spec, nbr, pos), rebuild, lambda a: a, (nbr, history))
+
+
+def force_rebuild(spec: ListSpec, nbr_fns, nbr, pos, history):
+    """Unconditional rebuild (tests, restarts): jax-md is asked with a stale reference."""
+    stale = nbr.set(reference_position=jnp.full_like(nbr.reference_position, -1e3))
+    new = nbr_fns.update(to_box(spec, pos), stale)
+    return new, remap_history(nbr.idx, new.idx, spec.n_total, history)
+
+
+def brute_force_pairs(pos: np.ndarray, n_free: int, cutoff: float) -> set:
+    """Oracle: all pairs (i < j) closer than ``cutoff`` except layer-layer, O(N^2) in numpy."""
+    d = np.linalg.norm(pos[:, None, :] - pos[None, :, :], axis=-1)
+    i, j = np.nonzero(np.triu(d < cutoff, k=1))
+    return {(int(a), int(b)) for a, b in zip(i, j) if a < n_free}
+
