@@ -1,0 +1,140 @@
+"""Neighbour lists: exact contact set, forces equal to an O(N^2) oracle, history carried
+across rebuilds by partner identity, overflow replay."""
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from helpers import dem_for, setup, tiny_config, trajectory
+from vigs_jax import config
+from vigs_jax.dem import neighbors as nb
+from vigs_jax.dem.contact import contact_forces, material
+from vigs_jax.dem.geometry import random_insertion
+from vigs_jax.dem.model import sphere_mass
+from vigs_jax.run import advance
+
+D = 0.01
+
+
+def _bed_config(n=60, gravity=9.81):
+    return tiny_config(scene={"particles": {"count": n}, "container": {"radius": 0.03, "height": 0.1},
+                              "wall": {"enabled": True, "height": 0.02}},
+                       material={"rolling_friction": 0.03}, gravity=gravity, time={"dt": 1e-5})
+
+
+def _compressed_bed(n=60, seed=1):
+    """Random spheres squeezed downward so that many overlap each other and the layer."""
+    pos = random_insertion(n, D / 2, 0.03, 0.02 + D / 2, 0.3, seed)
+    pos[:, 1] = 0.02 + 0.6 * D + (pos[:, 1] - pos[:, 1].min()) * 0.6
+    return pos
+
+
+def test_list_contact_set_equals_brute_force():
+    c = _bed_config()
+    cfg, dem, p, s = setup(c, _compressed_bed())
+    allpos = np.asarray(dem.all_positions(s.pos, s.phase, p))
+    want = nb.brute_force_pairs(allpos, dem.spec.n_free, D)
+    i, j = np.asarray(s.nbr.idx)
+    got = {(int(a), int(b)) for a, b in zip(i, j)
+           if a < dem.spec.n_total and np.linalg.norm(allpos[a] - allpos[b]) < D}
+    assert len(want) > 50 and got == want
+    assert any(b >= dem.spec.n_free for _, b in want)     # layer contacts are in the set
+
+
+def test_forces_equal_dense_oracle():
+    c = _bed_config()
+    cfg, dem, p, s = setup(c, _compressed_bed(), vel=np.random.default_rng(0).normal(0, 0.3, (60, 3)))
+    allpos = dem.all_positions(s.pos, s.phase, p)
+    n, nt = dem.spec.n_free, dem.spec.n_total
+    ii, jj = np.triu_indices(nt, 1)
+    keep = ii < n
+    ii, jj = ii[keep], jj[keep]
+    dr = allpos[ii] - allpos[jj]
+    r = jnp.linalg.norm(dr, axis=-1)
+    vel = jnp.concatenate([s.vel, jnp.zeros((nt - n, 3))])
+    om = jnp.concatenate([s.omega, jnp.zeros((nt - n, 3))])
+    m = sphere_mass(p.density, D / 2)
+    mat = material(p.youngs_modulus, p.poisson_ratio, p.restitution, p.friction, p.rolling_friction)
+    k = len(ii)
+    out = contact_forces(D - r, dr / r[:, None], vel[ii], vel[jj], om[ii], om[jj], jnp.full(k, D / 2),
+                         jnp.full(k, D / 2), jnp.full(k, D / 4), jnp.full(k, m / 2), False,
+                         jnp.zeros((k, 3)), None, mat, p.dt, rolling_model="cdt", limit_force=False,
+                         tangential_damping=True)
+    f = jnp.zeros((nt, 3)).at[ii].add(out.force_i).at[jj].add(-out.force_i)[:n]
+    # the list-based evaluation, minus the (separately computed) wall contributions
+    s = s.set(wall_shear=0 * s.wall_shear, pair_shear=0 * s.pair_shear)   # fresh contacts
+    s0 = dem.evaluate(s, p)
+    no_pairs = s.set(nbr=s.nbr.set(idx=jnp.full_like(s.nbr.idx, nt)))
+    walls_only = dem.evaluate(no_pairs, p).force
+    np.testing.assert_allclose(np.asarray(s0.force - walls_only), np.asarray(f), rtol=1e-10, atol=1e-12)
+
+
+def test_remap_carries_history_by_identity():
+    nt = 10
+    old = jnp.array([[0, 1, 2, 3, nt], [5, 6, 7, 8, nt]])
+    new = jnp.array([[2, 9 - 9, 4, 1, nt, nt], [7, 5, 6, 6, nt, nt]])   # permuted + a new pair
+    hist = jnp.arange(5 * 3, dtype=float).reshape(5, 3) + 1
+    out = nb.remap_history(old, new, nt, hist)
+    np.testing.assert_array_equal(out[0], hist[2])   # (2, 7)
+    np.testing.assert_array_equal(out[1], hist[0])   # (0, 5)
+    np.testing.assert_array_equal(out[2], 0)         # (4, 6) is new
+    np.testing.assert_array_equal(out[3], hist[1])   # (1, 6)
+    np.testing.assert_array_equal(out[4:], 0)
+
+
+def _resting_in_hollow():
+    """A sphere resting on the layer under tilted gravity: sticking, loaded springs."""
+    c = _bed_config(n=1, gravity=[1.5, -9.81, 0.0])
+    c["scene"]["wall"]["enabled"] = True
+    cfg = config.from_dict(c)
+    dem = dem_for(cfg.scene)
+    sites = dem.wall_sites
+    # centroid of the three layer spheres nearest the axis: a lattice hollow
+    k = np.argsort(np.hypot(sites[:, 0] - 0.002, sites[:, 2] - 0.002))[:3]
+    xz = sites[k][:, [0, 2]].mean(0)
+    h = np.sqrt(D**2 - np.sum((sites[k[0]][[0, 2]] - xz) ** 2))
+    return setup(c, [[xz[0], 0.02 + h, xz[1]]])
+
+
+def test_sticking_contact_survives_forced_rebuilds():
+    cfg, dem, p, s = _resting_in_hollow()
+    s, _ = trajectory(dem, s, p, 30, 100)              # settle into sticking
+    shear = np.asarray(s.pair_shear)
+    assert np.max(np.linalg.norm(shear, axis=1)) > 1e-8       # springs are loaded
+    assert np.sum(np.asarray(s.pair_touch)) == 3
+
+    def forced(s, p):
+        new, hist = nb.force_rebuild(dem.spec, dem.nbr_fns, s.nbr, dem.all_positions(s.pos, s.phase, p),
+                                     dem._pair_history(s))
+        return dem._with_pair_history(s.set(nbr=new), hist)
+
+    @jax.jit
+    def run(s, p, rebuild_every, wipe):
+        def body(k, s):
+            s = dem.kick_drift(s, p)
+            s = jax.lax.cond(k % rebuild_every == 0, lambda x: forced(x, p), lambda x: x, s)
+            s = jax.lax.cond(wipe & (k == 50), lambda x: x.set(pair_shear=0 * x.pair_shear), lambda x: x, s)
+            return dem.force_kick(s, p)
+        return jax.lax.fori_loop(0, 400, body, s)
+
+    ref = run(s, p, 10**6, False)
+    rebuilt = run(s, p, 7, False)
+    wiped = run(s, p, 10**6, True)
+    np.testing.assert_allclose(np.asarray(rebuilt.pos), np.asarray(ref.pos), rtol=0, atol=1e-15)
+    np.testing.assert_allclose(np.asarray(rebuilt.pair_shear)[np.asarray(rebuilt.pair_touch)],
+                               np.asarray(ref.pair_shear)[np.asarray(ref.pair_touch)], atol=1e-15)
+    # losing the history moves the sphere: the test can fail
+    assert np.max(np.abs(np.asarray(wiped.pos) - np.asarray(ref.pos))) > 1e-9
+
+
+def test_overflow_reallocates_and_replays_exactly():
+    c = _bed_config(n=60)
+    c["scene"]["neighbor"] = {"capacity_multiplier": 1.0, "skin": 0.002}
+    vel = np.tile([0.0, -1.5, 0.0], (60, 1))
+    cfg, dem, p, s = setup(c, random_insertion(60, D / 2, 0.03, 0.026, 0.3, 2), vel=vel)
+    big = dem.reallocate(s, p, factor=4.0)
+    a, _, _, replays = advance(dem, s, p, 500, 1, 8)       # 0.04 s: the loose column packs
+    b, _, _, replays_big = advance(dem, big, p, 500, 1, 8)
+    assert replays >= 1 and replays_big == 0
+    assert a.nbr.idx.shape[1] > s.nbr.idx.shape[1]
+    np.testing.assert_allclose(np.asarray(a.pos), np.asarray(b.pos), rtol=0, atol=1e-12)

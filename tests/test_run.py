@@ -1,0 +1,132 @@
+"""Driver and output: HDF5 layout, restart continuity, interrupted runs, guards, CLI."""
+import subprocess
+import sys
+
+import h5py
+import numpy as np
+import pytest
+import yaml
+
+from vigs_jax import config, io
+from vigs_jax.dem.model import COUNT_COLUMNS
+from vigs_jax.run import SimulationError, restart, simulate
+
+TINY = {
+    "scene": {"particles": {"count": 30}, "container": {"radius": 0.025, "height": 0.1},
+              "wall": {"enabled": True, "height": 0.02}},
+    "vibration": {"amplitude": 0.004, "frequency": 50.0},
+    "time": {"dt": 1e-5, "duration": 0.04},                    # two vibration periods
+    "output": {"snapshot_rate": 400.0, "series_interval": 2.5e-4, "chunk_snapshots": 4},
+    "initial": {"fill_fraction": 0.3, "settle_max_time": 0.05, "settle_ke": 1.0},
+    "precision": "float64",
+}
+
+
+@pytest.fixture(scope="module")
+def settled(tmp_path_factory):
+    cfg = config.from_dict(TINY)
+    path = tmp_path_factory.mktemp("runs") / "ref.h5"
+    res = simulate(cfg, path, progress=False)
+    return cfg, path, res
+
+
+def test_layout_units_and_config(settled):
+    cfg, path, res = settled
+    with h5py.File(path, "r") as f:
+        assert f.attrs["format"] == io.FORMAT
+        assert yaml.safe_load(f.attrs["config"]) == cfg.raw
+        n_snap = 1 + 16
+        assert f["particles/position"].shape == (n_snap, 30, 3)
+        assert f["particles/time"][-1] == pytest.approx(0.04)
+        np.testing.assert_allclose(np.diff(f["particles/time"][()]), 1 / 400, rtol=1e-9)
+        # the layer moves as a sin(2 pi f t), exactly
+        t = f["particles/time"][()]
+        np.testing.assert_allclose(f["particles/wall_y"][()], 0.004 * np.sin(2 * np.pi * 50 * t), atol=1e-12)
+        assert f["series/kinetic_energy"].shape == (160,)
+        assert f["series/new_contacts"].shape == (160, 5)
+        assert f["series/new_contacts"].attrs["columns"].split(",") == list(COUNT_COLUMNS)
+        for name in ("position", "velocity", "angular_velocity", "contact_force"):
+            assert f["particles"][name].attrs["units"] in ("m", "m/s", "rad/s", "N")
+            assert f["particles"][name].maxshape[0] is None
+        assert f["series/kinetic_energy"].attrs["units"] == "J"
+        assert f["checkpoint"].attrs["time"] == pytest.approx(0.04)
+        ke = f["series/kinetic_energy"][()]
+        v = f["particles/velocity"][-1]
+        mass = f["static/radius"].attrs["mass"]
+    # the last series value is E_TK of the last snapshot
+    assert ke[-1] == pytest.approx(0.5 * mass * np.sum(v**2), rel=1e-12)
+    assert np.all(np.isfinite(ke)) and ke.max() > 0
+
+
+def test_restart_continues_the_same_trajectory(settled, tmp_path):
+    cfg, path, res = settled
+    with h5py.File(path, "r") as f:
+        p0 = f["initial/position"][()]
+    # same start for both runs: the settled packing of the reference run
+    c = config.from_dict(config.deep_update(TINY, {"initial": {"packing": str(path)}}))
+    straight = simulate(c, tmp_path / "a.h5", progress=False)
+    half = simulate(c, tmp_path / "b.h5", progress=False, duration=0.02)
+    assert half.t == pytest.approx(0.02)
+    cont = restart(tmp_path / "b.h5", duration=0.04, progress=False)
+    assert cont.t == pytest.approx(0.04)
+    np.testing.assert_allclose(np.asarray(cont.state.pos), np.asarray(straight.state.pos), rtol=0, atol=1e-13)
+    np.testing.assert_allclose(np.asarray(cont.state.vel), np.asarray(straight.state.vel), rtol=0, atol=1e-10)
+    with h5py.File(tmp_path / "a.h5") as fa, h5py.File(tmp_path / "b.h5") as fb:
+        np.testing.assert_allclose(fb["particles/position"][()], fa["particles/position"][()], atol=1e-13)
+        assert fb["series/time"].shape == fa["series/time"].shape
+    assert p0.shape == (30, 3)
+
+
+def test_interrupted_run_leaves_a_valid_file(settled, tmp_path):
+    cfg, path, _ = settled
+    c = config.from_dict(config.deep_update(TINY, {"initial": {"packing": str(path)}}))
+    calls = []
+
+    def stop(t):
+        calls.append(t)
+        if len(calls) == 2:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        simulate(c, tmp_path / "cut.h5", progress=False, on_chunk=stop)
+    with h5py.File(tmp_path / "cut.h5", "r") as f:
+        assert f["particles/position"].shape[0] == 1 + 2 * 4
+        assert f["series/time"].shape[0] == 2 * 4 * 10
+        assert f["checkpoint"].attrs["time"] == pytest.approx(calls[-1])
+        assert np.all(np.isfinite(f["particles/position"][()]))
+    # and it can be finished from its checkpoint
+    done = restart(tmp_path / "cut.h5", duration=0.04, progress=False)
+    assert done.t == pytest.approx(0.04)
+
+
+def test_guard_stops_with_time_cause_and_setting(settled, tmp_path):
+    _, path, _ = settled
+    c = config.from_dict(config.deep_update(TINY, {"initial": {"packing": str(path)},
+                                                    "material": {"youngs_modulus": 2.0e3}}))
+    with pytest.raises(SimulationError) as e:
+        simulate(c, tmp_path / "soft.h5", progress=False)
+    msg = str(e.value)
+    assert "t = " in msg and "overlap" in msg and "youngs_modulus" in msg
+    with h5py.File(tmp_path / "soft.h5", "r") as f:     # still a valid file
+        assert f["particles/position"].shape[0] >= 1
+
+
+def test_cli_run_and_validate(tmp_path):
+    cfg_path = tmp_path / "tiny.yaml"
+    tiny = config.deep_update(TINY, {"time": {"duration": 0.01}, "precision": "float32"})
+    cfg_path.write_text(yaml.safe_dump(tiny))
+    out = tmp_path / "out.h5"
+    r = subprocess.run([sys.executable, "-m", "vigs_jax.cli", "run", str(cfg_path), "-o", str(out), "-q"],
+                       capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr
+    with h5py.File(out, "r") as f:
+        assert f["particles/position"].dtype == np.float32
+        assert f["particles/time"][-1] == pytest.approx(0.01)
+    r = subprocess.run([sys.executable, "-m", "vigs_jax.cli", "run", str(cfg_path), "-o", str(out)],
+                       capture_output=True, text=True, timeout=600)
+    assert r.returncode != 0 and "exists" in r.stderr           # never overwrites silently
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(yaml.safe_dump({"material": {"restitution": 1.5}}))
+    r = subprocess.run([sys.executable, "-m", "vigs_jax.cli", "validate", str(bad)],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2 and "material.restitution" in r.stderr and "1.5" in r.stderr

@@ -1,0 +1,152 @@
+"""Command line: ``vigs run | pack | validate | info``.
+
+Precision is chosen here, once, from the config before any array is made.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+
+def _load(args):
+    from . import config
+
+    over = {}
+    if getattr(args, "duration", None) is not None:
+        over["time"] = {"duration": args.duration}
+    if getattr(args, "precision", None):
+        over["precision"] = args.precision
+    if getattr(args, "packing", None):
+        over["initial"] = {"packing": args.packing}
+    return config.load(args.config, over or None)
+
+
+def _out_path(args, cfg_name: str, suffix: str) -> Path:
+    out = Path(args.output) if args.output else Path.cwd() / (Path(cfg_name).stem + suffix)
+    if out.is_dir():
+        out = out / (Path(cfg_name).stem + suffix)
+    if out.exists() and not args.force:
+        raise SystemExit(f"vigs: {out} exists; pass --force to overwrite or -o to choose another path")
+    return out
+
+
+def cmd_run(args) -> int:
+    from ._platform import set_precision
+
+    if args.restart:
+        import yaml
+
+        from . import config, io
+        cfg = config.from_dict(yaml.safe_load(io.read_config_yaml(args.restart)))
+        set_precision(cfg.scene.dtype)
+        from .run import restart
+        res = restart(args.restart, duration=args.duration, progress=not args.quiet)
+    else:
+        cfg = _load(args)
+        out = _out_path(args, args.config, ".h5")
+        set_precision(cfg.scene.dtype)
+        from .run import simulate
+        print(f"vigs: {cfg.scene.n_particles} spheres, {cfg.run.duration} s of vibration -> {out}", file=sys.stderr)
+        res = simulate(cfg, out, progress=not args.quiet)
+    print(f"vigs: done, t = {res.t:.4f} s in {res.wall_seconds:.1f} s wall "
+          f"({res.replays} list re-allocations) -> {res.path}", file=sys.stderr)
+    return 0
+
+
+def cmd_pack(args) -> int:
+    from ._platform import set_precision
+
+    cfg = _load(args)
+    out = _out_path(args, args.config, "_packing.npz")
+    set_precision(cfg.scene.dtype)
+    import jax
+    import jax.numpy as jnp
+
+    from . import io
+    from .dem.geometry import random_insertion
+    from .dem.model import build
+    from .packing import insertion_floor, settle
+
+    dem = build(cfg.scene)
+    params = jax.tree_util.tree_map(jnp.asarray, cfg.params)
+    sc = cfg.scene
+    pos = random_insertion(sc.n_particles, sc.radius, sc.cyl_radius, insertion_floor(sc),
+                           cfg.run.fill_fraction, cfg.run.seed)
+    state, info = settle(cfg, dem, params, dem.init_state(pos, params), progress=not args.quiet)
+    io.save_packing(out, state.pos, cfg.to_yaml(), info)
+    print(f"vigs: settled packing ({info['time']:.3f} s, E_TK/N = {info['ke_per_particle']:.2e} J) -> {out}",
+          file=sys.stderr)
+    return 0
+
+
+def cmd_validate(args) -> int:
+    from .config import collision_time_limit
+
+    cfg = _load(args)
+    tc, v = collision_time_limit(cfg.raw)
+    print(f"{args.config}: ok — {cfg.scene.n_particles} spheres, dt = {float(cfg.params.dt):g} s = t_c/{tc / float(cfg.params.dt):.1f} "
+          f"(t_c = {tc:.3g} s at {v:.3g} m/s)")
+    return 0
+
+
+def cmd_info(args) -> int:
+    import h5py
+
+    with h5py.File(args.file, "r") as f:
+        print(f"{args.file}: format {f.attrs.get('format')} version {f.attrs.get('version')}")
+
+        def show(name, obj):
+            if isinstance(obj, h5py.Dataset):
+                print(f"  /{name:<32} {str(obj.shape):<18} {obj.dtype}  [{obj.attrs.get('units', '')}]")
+        f.visititems(show)
+    return 0
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="vigs", description="Vibration-driven granular beds in JAX.")
+    sub = ap.add_subparsers(dest="cmd")
+    r = sub.add_parser("run", help="settle a bed and vibrate it, writing an HDF5 file")
+    r.add_argument("config", nargs="?", default="demo", help="YAML file or bundled name (default: demo)")
+    r.add_argument("-o", "--output", help="output file or folder (default: ./<config>.h5)")
+    r.add_argument("--duration", type=float, help="override time.duration [s]")
+    r.add_argument("--precision", choices=("float32", "float64"))
+    r.add_argument("--packing", help="reuse a settled packing (.npz or run file)")
+    r.add_argument("--restart", metavar="RUN.h5", help="continue a run from its checkpoint")
+    r.add_argument("--force", action="store_true", help="overwrite an existing output file")
+    r.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+    r.set_defaults(fn=cmd_run)
+    p = sub.add_parser("pack", help="make and save a settled packing")
+    p.add_argument("config", nargs="?", default="demo")
+    p.add_argument("-o", "--output")
+    p.add_argument("--force", action="store_true")
+    p.add_argument("-q", "--quiet", action="store_true")
+    p.set_defaults(fn=cmd_pack)
+    v = sub.add_parser("validate", help="check a config without running it")
+    v.add_argument("config")
+    v.set_defaults(fn=cmd_validate)
+    i = sub.add_parser("info", help="list the datasets of a run file")
+    i.add_argument("file")
+    i.set_defaults(fn=cmd_info)
+    args = ap.parse_args(argv)
+    if not getattr(args, "fn", None):
+        ap.print_help()
+        return 2
+    from .config import ConfigError
+    from .run import SimulationError
+
+    try:
+        return args.fn(args)
+    except ConfigError as e:
+        print(f"vigs: config error: {e}", file=sys.stderr)
+        return 2
+    except SimulationError as e:
+        print(f"vigs: {e}", file=sys.stderr)
+        return 3
+    except KeyboardInterrupt:
+        print("\nvigs: interrupted; the output file holds every complete chunk", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())
