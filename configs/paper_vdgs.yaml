@@ -4,7 +4,7 @@ scene:
   particles: {count: 800, diameter: 0.01}
   container: {radius: 0.075, height: 0.2}     # sealed, static, no-slip
   wall: {enabled: true, height: 0.02}         # permeable layer of spheres, mean centre 2 d
-  neighbor: {skin: 0.002, capacity_multiplier: 1.3}
+  neighbor: {skin: 0.003, capacity_multiplier: 1.3}   # 0.3 d: fastest measured (BENCHMARKS.md)
   rolling_model: cdt                          # LIGGGHTS rolling_friction cdt
   limit_force: false                          # LIGGGHTS default
   tangential_damping: true                    # LIGGGHTS default

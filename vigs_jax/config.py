@@ -46,7 +46,7 @@ DEFAULTS: dict[str, Any] = {
         "particles": {"count": 800, "diameter": 0.01},
         "container": {"radius": 0.075, "height": 0.2},
         "wall": {"enabled": True, "height": 0.02},
-        "neighbor": {"skin": 0.002, "capacity_multiplier": 1.3},
+        "neighbor": {"skin": 0.003, "capacity_multiplier": 1.3},
         "rolling_model": "cdt",
         "limit_force": False,
         "tangential_damping": True,

@@ -44,7 +44,7 @@ SERIES_FIELDS = {
 }
 
 # State fields saved in the checkpoint (None-valued ones are skipped).
-_CKPT_ARRAYS = ("pos", "vel", "omega", "force", "torque", "phase", "step", "pair_shear",
+_CKPT_ARRAYS = ("pos", "vel", "omega", "force", "torque", "phase", "step", "pair_shear", "wall_rows",
                 "pair_roll", "pair_touch", "wall_shear", "wall_roll", "wall_touch", "counts", "error")
 
 

@@ -193,7 +193,7 @@ def simulate(cfg, out_path=None, state: State | None = None, t0: float = 0.0, de
         writer = io.RunWriter(out_path, cfg, dem)
     end = cfg.run.duration if duration is None else duration
     sps, spp = cfg.steps_per_series(), cfg.series_per_snapshot()
-    dt = float(cfg.params.dt)
+    dt = float(cfg.raw["time"]["dt"])  # nominal (float64) step for time stamps
     snap_dt = sps * spp * dt
     n_total = int(round((end - t0) / snap_dt))
     k = cfg.run.chunk_snapshots

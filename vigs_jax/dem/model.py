@@ -22,6 +22,7 @@ import numpy as np
 from jax_md import dataclasses
 
 from . import neighbors as nb
+from . import walls
 from .contact import contact_forces, elastic_energy, material
 from .geometry import wall_layer_sites
 
@@ -52,8 +53,9 @@ class State:
     nbr: jax-md NeighborList over free + layer spheres, capacity C.
     pair_shear: (C, 3) tangential history [m]; pair_roll: (C, 3) EPSD2 torque or None.
     pair_touch: (C,) bool contact flag of the previous step.
-    wall_shear: (3N, 3), wall_roll: (3N, 3) or None, wall_touch: (3N,) — the same
-      for the side wall, bottom lid and top lid (rows wall*N + i).
+    wall_rows: (Cw,) int32 candidate wall contacts (rows wall*N + i, see walls.py).
+    wall_shear: (Cw, 3), wall_roll: (Cw, 3) or None, wall_touch: (Cw,) — the same
+      for the side wall, bottom lid and top lid.
     counts: (5,) int32 new contacts since the last reset (COUNT_COLUMNS).
     error: () int32 OR of ERR_* bits.
     """
@@ -69,6 +71,7 @@ class State:
     pair_shear: jnp.ndarray
     pair_roll: Any
     pair_touch: jnp.ndarray
+    wall_rows: jnp.ndarray
     wall_shear: jnp.ndarray
     wall_roll: Any
     wall_touch: jnp.ndarray
@@ -112,11 +115,16 @@ class DEM:
         return jnp.concatenate([pos, w], axis=0)
 
     # ---- construction -------------------------------------------------------
-    def init_state(self, pos, params, vel=None, omega=None, extra_capacity: int = 0) -> State:
-        """A state at rest (unless vel/omega given) with a freshly allocated list (host call)."""
+    def init_state(self, pos, params, vel=None, omega=None, extra_capacity: int = 0,
+                   wall_capacity: int | None = None) -> State:
+        """A state at rest (unless vel/omega given) with freshly allocated lists (host call)."""
         dt = self.dtype
-        n = self.scene.n_particles
+        sc = self.scene
+        n = sc.n_particles
         pos = jnp.asarray(pos, dt)
+        cw = wall_capacity or walls.initial_capacity(pos, sc.radius, sc.cyl_radius, sc.cyl_height, sc.skin,
+                                                      sc.capacity_multiplier)
+        rows, _ = walls.candidates(pos, sc.radius, sc.cyl_radius, sc.cyl_height, sc.skin, cw)
         zeros = jnp.zeros((n, 3), dt)
         phase = jnp.zeros((2,), dt)
         nbr = self.nbr_fns.allocate(nb.to_box(self.spec, self.all_positions(pos, phase, params)),
@@ -129,8 +137,9 @@ class DEM:
             force=zeros, torque=zeros, phase=phase, step=jnp.zeros((), jnp.int32), nbr=nbr,
             pair_shear=jnp.zeros((cap, 3), dt), pair_roll=jnp.zeros((cap, 3), dt) if roll else None,
             pair_touch=jnp.zeros((cap,), bool),
-            wall_shear=jnp.zeros((3 * n, 3), dt), wall_roll=jnp.zeros((3 * n, 3), dt) if roll else None,
-            wall_touch=jnp.zeros((3 * n,), bool), counts=jnp.zeros((5,), jnp.int32),
+            wall_rows=rows, wall_shear=jnp.zeros((cw, 3), dt),
+            wall_roll=jnp.zeros((cw, 3), dt) if roll else None,
+            wall_touch=jnp.zeros((cw,), bool), counts=jnp.zeros((5,), jnp.int32),
             error=jnp.zeros((), jnp.int32))
         # Forces of the initial configuration, without counting them as new contacts.
         state = self.evaluate(state, params)
@@ -150,7 +159,24 @@ class DEM:
             new = self.nbr_fns.allocate(nb.to_box(self.spec, allpos),
                                         extra_capacity=int(math.ceil(extra / self.spec.n_total)))
         hist = nb.remap_history(state.nbr.idx, new.idx, self.spec.n_total, self._pair_history(state))
-        return self._with_pair_history(state.set(nbr=new), hist)
+        state = self._with_pair_history(state.set(nbr=new), hist)
+        sc = self.scene
+        cw = max(int(math.ceil(state.wall_rows.shape[0] * factor)),
+                 walls.initial_capacity(state.pos, sc.radius, sc.cyl_radius, sc.cyl_height, sc.skin,
+                                        sc.capacity_multiplier))
+        return self._rebuild_walls(state, cw)
+
+    def _rebuild_walls(self, state: State, capacity: int) -> State:
+        """New wall candidates (``capacity`` rows), history carried over by row identity."""
+        sc = self.scene
+        rows, over = walls.candidates(state.pos, sc.radius, sc.cyl_radius, sc.cyl_height, sc.skin, capacity)
+        n3 = 3 * sc.n_particles
+        as_pairs = lambda r: jnp.stack([jnp.where(r < n3, 0, n3), r])  # noqa: E731  (keys = rows)
+        hist = nb.remap_history(as_pairs(state.wall_rows), as_pairs(rows), n3,
+                                (state.wall_shear, state.wall_roll, state.wall_touch))
+        err = state.error | jnp.where(over, ERR_NEIGHBOR_OVERFLOW, 0)
+        return state.set(wall_rows=rows, wall_shear=hist[0], wall_roll=hist[1], wall_touch=hist[2],
+                         error=err.astype(jnp.int32))
 
     # ---- the step -------------------------------------------------------------
     def kick_drift(self, state: State, params) -> State:
@@ -178,7 +204,8 @@ class DEM:
         allpos = self.all_positions(state.pos, state.phase, params)
         new = self.nbr_fns.update(nb.to_box(self.spec, allpos), state.nbr)
         hist = nb.remap_history(state.nbr.idx, new.idx, self.spec.n_total, self._pair_history(state))
-        return self._with_pair_history(state.set(nbr=new), hist)
+        state = self._with_pair_history(state.set(nbr=new), hist)
+        return self._rebuild_walls(state, state.wall_rows.shape[0])
 
     def maybe_rebuild(self, state: State, params) -> State:
         return jax.lax.cond(self.needs_rebuild(state, params), lambda s: self.rebuild(s, params),
@@ -239,36 +266,30 @@ class DEM:
         t_all = jnp.zeros((ntot + 1, 3), dtp).at[seg].add(out.torque_i).at[segj].add(out.torque_j)
         force, torque = f_all[:n], t_all[:n]
 
-        # Side wall, bottom lid, top lid: every sphere against each (3N contacts).
+        # Side wall, bottom lid, top lid: the candidate rows only.
+        w_delta, w_en, w_i, w_id = walls.geometry(state.pos, state.wall_rows, rad, sc.cyl_radius, sc.cyl_height)
+        cw = w_delta.shape[0]
+        w1 = jnp.ones_like(w_delta)
+        vel_pad = jnp.concatenate([state.vel, jnp.zeros((1, 3), dtp)])
+        om_pad = jnp.concatenate([state.omega, jnp.zeros((1, 3), dtp)])
+        wout = contact_forces(w_delta, w_en, vel_pad[w_i], jnp.zeros((cw, 3), dtp), om_pad[w_i],
+                              jnp.zeros((cw, 3), dtp), rad * w1, rad * w1, rad * w1, m * w1, True,
+                              state.wall_shear, state.wall_roll, mat, params.dt, **kw)
+        force = force + jnp.zeros((n + 1, 3), dtp).at[w_i].add(wout.force_i)[:n]
+        torque = torque + jnp.zeros((n + 1, 3), dtp).at[w_i].add(wout.torque_i)[:n]
         x, y, z = state.pos[:, 0], state.pos[:, 1], state.pos[:, 2]
         rxz2 = x * x + z * z
-        rxz = jnp.sqrt(jnp.where(rxz2 > 0, rxz2, 1.0))
-        zero = jnp.zeros_like(x)
-        en_side = jnp.stack([-x / rxz, zero, -z / rxz], axis=-1)
-        en_bot = jnp.zeros_like(state.pos).at[:, 1].set(1.0)
-        d_side = jnp.where(rxz2 > 0, rxz + rad - sc.cyl_radius, -1.0)
-        d_bot = rad - y
-        d_top = y + rad - sc.cyl_height
-        w_delta = jnp.concatenate([d_side, d_bot, d_top])
-        w_en = jnp.concatenate([en_side, en_bot, -en_bot])
-        rep = lambda a: jnp.concatenate([a, a, a])
-        w1 = jnp.ones_like(w_delta)
-        wout = contact_forces(w_delta, w_en, rep(state.vel), jnp.zeros_like(w_en), rep(state.omega),
-                              jnp.zeros_like(w_en), rad * w1, rad * w1, rad * w1, m * w1, True,
-                              state.wall_shear, state.wall_roll, mat, params.dt, **kw)
-        force = force + wout.force_i.reshape(3, n, 3).sum(0)
-        torque = torque + wout.torque_i.reshape(3, n, 3).sum(0)
 
         # New contacts (paper Fig. 8) and guards.
         new_pair = out.touching & ~state.pair_touch
         to_layer = j >= n
         y_mid = 0.5 * (allpos[ii, 1] + allpos[jj, 1])
         low = y_mid <= sc.count_split_height
-        new_wall = (wout.touching & ~state.wall_touch).reshape(3, n)
+        new_wall = wout.touching & ~state.wall_touch
         counts = state.counts + jnp.stack([
             jnp.sum(new_pair & to_layer), jnp.sum(new_pair & ~to_layer & low),
-            jnp.sum(new_pair & ~to_layer & ~low), jnp.sum(new_wall[0]),
-            jnp.sum(new_wall[1]) + jnp.sum(new_wall[2])]).astype(jnp.int32)
+            jnp.sum(new_pair & ~to_layer & ~low), jnp.sum(new_wall & (w_id == walls.SIDE)),
+            jnp.sum(new_wall & (w_id != walls.SIDE))]).astype(jnp.int32)
         max_delta = jnp.maximum(jnp.max(delta, initial=0.0), jnp.max(w_delta, initial=0.0))
         escaped = jnp.any((rxz2 > sc.cyl_radius**2) | (y < 0) | (y > sc.cyl_height))
         err = state.error
@@ -301,9 +322,7 @@ class DEM:
         dr = allpos[jnp.where(valid, i, 0)] - allpos[jnp.where(valid, j, 0)]
         delta = jnp.where(valid, 2 * sc.radius - jnp.sqrt(jnp.sum(dr * dr, -1) + 1e-300), -1.0)
         e_pair = jnp.sum(elastic_energy(delta, 0.5 * sc.radius, mat.y_eff))
-        x, y, z = state.pos.T
-        w_delta = jnp.concatenate([jnp.sqrt(x * x + z * z) + sc.radius - sc.cyl_radius,
-                                   sc.radius - y, y + sc.radius - sc.cyl_height])
+        w_delta = walls.gaps(state.pos, sc.radius, sc.cyl_radius, sc.cyl_height)
         return grav + e_pair + jnp.sum(elastic_energy(w_delta, sc.radius, mat.y_eff))
 
     # ---- helpers --------------------------------------------------------------
