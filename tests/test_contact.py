@@ -66,9 +66,9 @@ def test_restitution_with_limit_force_matches_liggghts_note():
     assert v_out == pytest.approx(0.55, abs=0.005)
 
 
-def _on_floor(v0, w0, mu, mu_r, n, every, dt=1e-5):
+def _on_floor(v0, w0, mu, mu_r, n, every, dt=1e-5, rolling_model="cdt"):
     c = tiny_config(material={"friction": mu, "rolling_friction": mu_r, "restitution": 0.5},
-                    time={"dt": dt}, scene={"container": {"radius": 0.3}})
+                    time={"dt": dt}, scene={"container": {"radius": 0.3}, "rolling_model": rolling_model})
     m = 2500 * 4 / 3 * math.pi * R**3
     y_eff = 5e7 / (2 * (1 - 0.45**2))
     d_eq = (m * 9.81 / (4 / 3 * y_eff * math.sqrt(R))) ** (2 / 3)
@@ -90,9 +90,11 @@ def test_sliding_sphere_starts_rolling():
     assert -np.polyfit(t[k], vx[k], 1)[0] == pytest.approx(mu * g, rel=0.02)
 
 
-def test_cdt_rolling_deceleration():
+@pytest.mark.parametrize("model", ["cdt", "epsd2"])
+def test_rolling_friction_deceleration(model):
+    # CDT: constant torque mu_r F_n R; EPSD2: its spring saturates at the same cap.
     v0, mu_r, g = 0.5, 0.03, 9.81
-    t, vx, _ = _on_floor(v0, -v0 / R, 0.5, mu_r, 500, 20)
+    t, vx, _ = _on_floor(v0, -v0 / R, 0.5, mu_r, 500, 20, rolling_model=model)
     k = t > 0.01
     decel = -np.polyfit(t[k], vx[k], 1)[0]
     assert decel == pytest.approx(5 / 7 * mu_r * g, rel=0.02)

@@ -1,4 +1,4 @@
-"""Command line: ``vigs run | pack | validate | info``.
+"""Command line: ``vigs run | pack | validate | info | summary``.
 
 Precision is chosen here, once, from the config before any array is made.
 """
@@ -103,6 +103,18 @@ def cmd_info(args) -> int:
     return 0
 
 
+def cmd_summary(args) -> int:
+    import json
+
+    from .analysis import summarize_run
+
+    s = summarize_run(args.file, t_from=args.t_from)
+    if not args.histogram:
+        s.pop("height_histogram_d")
+    print(json.dumps(s, indent=1))
+    return 0
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="vigs", description="Vibration-driven granular beds in JAX.")
     sub = ap.add_subparsers(dest="cmd")
@@ -128,6 +140,11 @@ def main(argv=None) -> int:
     i = sub.add_parser("info", help="list the datasets of a run file")
     i.add_argument("file")
     i.set_defaults(fn=cmd_info)
+    m = sub.add_parser("summary", help="E_TK/(m a^2 f^2) per cycle, spectral peak and bed heights (JSON)")
+    m.add_argument("file")
+    m.add_argument("--from", dest="t_from", type=float, help="start of the window [s] (default: last second)")
+    m.add_argument("--histogram", action="store_true", help="include the height histogram")
+    m.set_defaults(fn=cmd_summary)
     args = ap.parse_args(argv)
     if not getattr(args, "fn", None):
         ap.print_help()

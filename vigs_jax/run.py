@@ -20,7 +20,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .dem.model import DEM, ERR_ESCAPED, ERR_NEIGHBOR_OVERFLOW, ERR_NONFINITE, ERR_OVERLAP, State
+from .dem.model import DEM, ERR_ANY_OVERFLOW, ERR_ESCAPED, ERR_NONFINITE, ERR_OVERLAP, State
 
 
 class SimulationError(RuntimeError):
@@ -101,23 +101,51 @@ def advance(dem: DEM, state: State, params, steps_per_series: int, series_per_sn
     fn = chunk_fn(dem, steps_per_series, series_per_snap, n_snap, batched)
     for replay in range(max_replays + 1):
         new, (snaps, series) = fn(state, params)
-        if not np.any(np.asarray(new.error) & ERR_NEIGHBOR_OVERFLOW):
+        which = int(np.bitwise_or.reduce(np.asarray(new.error).ravel() & ERR_ANY_OVERFLOW))
+        if not which:
             return new, snaps, series, replay
-        state = reallocate(dem, state, params, batched)
+        state = reallocate(dem, state, params, batched, which)
     raise SimulationError("neighbour list kept overflowing after re-allocation; raise "
                           "scene.neighbor.capacity_multiplier or check for a blow-up")
 
 
-def reallocate(dem: DEM, state: State, params, batched: bool) -> State:
-    """Grow the list 1.5x (for a batch: every member to the same capacity)."""
+def fit_capacity(dem: DEM, state: State, params, slack: float = 1.5) -> State:
+    """Shrink the lists when they hold more than ``slack`` x what the bed needs now.
+
+    A settled bed needs far more pairs than a fluidised one; keeping the settled
+    capacity would make every step evaluate mostly empty slots. Capacities are
+    rounded to multiples of 64, so a run compiles few chunk shapes.
+    """
+    if state.pos.ndim != 2:
+        return state
+    mult = dem.scene.capacity_multiplier
+    pairs, rows = dem.occupancy(state)
+    cap, cap_w = state.nbr.idx.shape[1], state.wall_rows.shape[0]
+    cells, cells_now = state.nbr.cell_list_capacity or 0, dem.cell_occupancy(state, params)
+    if (cap > slack * mult * pairs + 64 or cap_w > slack * mult * rows + 64
+            or cells > slack * mult * cells_now + 2):
+        return dem.resize(state, params, int(pairs * mult), int(rows * mult))
+    return state
+
+
+def reallocate(dem: DEM, state: State, params, batched: bool, which: int = ERR_ANY_OVERFLOW) -> State:
+    """Grow what overflowed (``which`` bits) 1.5x; for a batch, every member to the same sizes."""
     if not batched:
-        return dem.reallocate(state, params)
+        return dem.reallocate(state, params, which=which)
     members = [jax.tree_util.tree_map(lambda a: a[b], (state, params)) for b in range(state.pos.shape[0])]
-    cap = int(math.ceil(state.nbr.idx.shape[-1] * 1.5))
-    grown = [dem.reallocate(s, p, factor=1.5) for s, p in members]
-    cap = max(cap, max(g.nbr.idx.shape[1] for g in grown))
-    grown = [g if g.nbr.idx.shape[1] == cap else dem.reallocate(g, p, factor=cap / g.nbr.idx.shape[1])
-             for g, (_, p) in zip(grown, members)]
+    from .dem.model import ERR_CELL_OVERFLOW, ERR_NEIGHBOR_OVERFLOW, ERR_WALL_OVERFLOW
+
+    grow = lambda n, bit: int(math.ceil(n * 1.5)) if which & bit else n  # noqa: E731
+    cap = grow(state.nbr.idx.shape[-1], ERR_NEIGHBOR_OVERFLOW)
+    cap_w = grow(state.wall_rows.shape[-1], ERR_WALL_OVERFLOW)
+    cells = state.nbr.cell_list_capacity
+    cells = None if cells is None else grow(cells, ERR_CELL_OVERFLOW)
+    grown = [dem.resize(s, p, cap, cap_w, cells) for s, p in members]
+    # members may need different sizes: bring all to the largest (shapes must match)
+    cap = max(g.nbr.idx.shape[1] for g in grown)
+    cap_w = max(g.wall_rows.shape[0] for g in grown)
+    cells = None if cells is None else max(g.nbr.cell_list_capacity for g in grown)
+    grown = [dem.resize(s, p, cap, cap_w, cells) for s, p in members]
     return stack_states(grown)
 
 
@@ -186,11 +214,16 @@ def simulate(cfg, out_path=None, state: State | None = None, t0: float = 0.0, de
 
     dem = dem or build(cfg.scene)
     params = jax.tree_util.tree_map(jnp.asarray, cfg.params)
-    if state is None:
-        state = initial_state(cfg, dem, params, progress=progress)
     own_writer = writer is None and out_path is not None
-    if own_writer:
+    if own_writer:  # created first: an interrupted settling still leaves a valid (empty) file
         writer = io.RunWriter(out_path, cfg, dem)
+    try:
+        if state is None:
+            state = initial_state(cfg, dem, params, progress=progress)
+    except BaseException:
+        if own_writer:
+            writer.close()
+        raise
     end = cfg.run.duration if duration is None else duration
     sps, spp = cfg.steps_per_series(), cfg.series_per_snapshot()
     dt = float(cfg.raw["time"]["dt"])  # nominal (float64) step for time stamps
@@ -215,7 +248,7 @@ def simulate(cfg, out_path=None, state: State | None = None, t0: float = 0.0, de
             t_new = t + n * snap_dt
             if code & (ERR_NONFINITE | ERR_OVERLAP | ERR_ESCAPED):
                 raise SimulationError(error_message(code, t_new) + f" (last complete output at t = {t:.6f} s)")
-            state = new
+            state = fit_capacity(dem, new, params)
             if writer is not None:
                 times = t + snap_dt * np.arange(1, n + 1)
                 s_times = t + sps * dt * np.arange(1, n * spp + 1)

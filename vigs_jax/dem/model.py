@@ -20,6 +20,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 from jax_md import dataclasses
+from jax_md.partition import PartitionErrorCode as PEC
 
 from . import neighbors as nb
 from . import walls
@@ -31,8 +32,13 @@ ERR_NEIGHBOR_OVERFLOW = 1
 ERR_NONFINITE = 2
 ERR_OVERLAP = 4
 ERR_ESCAPED = 8
+ERR_WALL_OVERFLOW = 16
+ERR_CELL_OVERFLOW = 32
+ERR_ANY_OVERFLOW = ERR_NEIGHBOR_OVERFLOW | ERR_WALL_OVERFLOW | ERR_CELL_OVERFLOW
 ERROR_TEXT = {
     ERR_NEIGHBOR_OVERFLOW: "neighbour-list overflow",
+    ERR_WALL_OVERFLOW: "wall-candidate overflow",
+    ERR_CELL_OVERFLOW: "cell-list overflow",
     ERR_NONFINITE: "non-finite particle position or velocity",
     ERR_OVERLAP: "overlap above scene.max_overlap",
     ERR_ESCAPED: "a particle left the container",
@@ -145,26 +151,54 @@ class DEM:
         state = self.evaluate(state, params)
         return state.set(counts=jnp.zeros((5,), jnp.int32))
 
-    def reallocate(self, state: State, params, factor: float = 1.5) -> State:
-        """A copy of ``state`` with a list of ``factor`` x more capacity (host call).
+    def reallocate(self, state: State, params, factor: float = 1.5, which: int = ERR_ANY_OVERFLOW) -> State:
+        """A copy of ``state`` whose overflowed capacities are ``factor`` x larger (host call).
 
-        Used by the driver after an overflow; the history is carried over by
-        partner identity.
+        ``which``: ERR_*_OVERFLOW bits naming what overflowed (pair list, wall
+        candidates, cell list); the others keep their size. Used by the driver
+        after an overflow; the history is carried over by partner identity.
         """
-        allpos = self.all_positions(state.pos, state.phase, params)
-        cap = state.nbr.idx.shape[1]
-        new = self.nbr_fns.allocate(nb.to_box(self.spec, allpos))
-        extra = max(0, int(math.ceil(cap * factor)) - new.idx.shape[1])
-        if extra:
-            new = self.nbr_fns.allocate(nb.to_box(self.spec, allpos),
-                                        extra_capacity=int(math.ceil(extra / self.spec.n_total)))
+        grow = lambda n, bit: int(math.ceil(n * factor)) if which & bit else n  # noqa: E731
+        cells = state.nbr.cell_list_capacity
+        return self.resize(state, params, grow(state.nbr.idx.shape[1], ERR_NEIGHBOR_OVERFLOW),
+                           grow(state.wall_rows.shape[0], ERR_WALL_OVERFLOW),
+                           None if cells is None else grow(cells, ERR_CELL_OVERFLOW))
+
+    def cell_occupancy(self, state: State, params) -> int:
+        """Most spheres in one cell of the cell list now (host call)."""
+        if state.nbr.cell_size is None:
+            return 0
+        pos = np.asarray(nb.to_box(self.spec, self.all_positions(state.pos, state.phase, params)))
+        _, counts = np.unique(np.floor(pos / state.nbr.cell_size).astype(np.int64), axis=0, return_counts=True)
+        return int(counts.max())
+
+    def occupancy(self, state: State) -> tuple[int, int]:
+        """(pairs in the list, wall candidates) at the last rebuild (host call)."""
+        return (int(np.sum(np.asarray(state.nbr.idx[0]) < self.spec.n_total)),
+                int(np.sum(np.asarray(state.wall_rows) < 3 * self.scene.n_particles)))
+
+    def resize(self, state: State, params, pair_capacity: int, wall_capacity: int,
+               cell_capacity: int | None = None) -> State:
+        """Rebuild both lists now with the given capacities (at least what the
+        current positions need x capacity_multiplier), rounded up to multiples of
+        64 so that a run reuses few compiled shapes. ``cell_capacity`` (None = what
+        the positions need x the multiplier) sets the cell list. History carried over."""
+        sc = self.scene
+        allpos = nb.to_box(self.spec, self.all_positions(state.pos, state.phase, params))
+        new = self.nbr_fns.allocate(allpos)
+        cap = _round_up(max(pair_capacity, new.idx.shape[1]), 64)
+        pad = jnp.full((2, cap - new.idx.shape[1]), self.spec.n_total, new.idx.dtype)
+        cells = new.cell_list_capacity
+        if cells is not None:
+            cells = max(cells, cell_capacity or 0)
+        new = _dc.replace(new, idx=jnp.concatenate([new.idx, pad], axis=1), max_occupancy=cap,
+                          cell_list_capacity=cells)
         hist = nb.remap_history(state.nbr.idx, new.idx, self.spec.n_total, self._pair_history(state))
         state = self._with_pair_history(state.set(nbr=new), hist)
-        sc = self.scene
-        cw = max(int(math.ceil(state.wall_rows.shape[0] * factor)),
-                 walls.initial_capacity(state.pos, sc.radius, sc.cyl_radius, sc.cyl_height, sc.skin,
-                                        sc.capacity_multiplier))
-        return self._rebuild_walls(state, cw)
+        cw = max(wall_capacity, walls.initial_capacity(state.pos, sc.radius, sc.cyl_radius, sc.cyl_height,
+                                                       sc.skin, sc.capacity_multiplier))
+        state = self._rebuild_walls(state, _round_up(cw, 64))
+        return state.set(error=state.error & ~ERR_ANY_OVERFLOW)
 
     def _rebuild_walls(self, state: State, capacity: int) -> State:
         """New wall candidates (``capacity`` rows), history carried over by row identity."""
@@ -174,7 +208,7 @@ class DEM:
         as_pairs = lambda r: jnp.stack([jnp.where(r < n3, 0, n3), r])  # noqa: E731  (keys = rows)
         hist = nb.remap_history(as_pairs(state.wall_rows), as_pairs(rows), n3,
                                 (state.wall_shear, state.wall_roll, state.wall_touch))
-        err = state.error | jnp.where(over, ERR_NEIGHBOR_OVERFLOW, 0)
+        err = state.error | jnp.where(over, ERR_WALL_OVERFLOW, 0)
         return state.set(wall_rows=rows, wall_shear=hist[0], wall_roll=hist[1], wall_touch=hist[2],
                          error=err.astype(jnp.int32))
 
@@ -293,7 +327,9 @@ class DEM:
         max_delta = jnp.maximum(jnp.max(delta, initial=0.0), jnp.max(w_delta, initial=0.0))
         escaped = jnp.any((rxz2 > sc.cyl_radius**2) | (y < 0) | (y > sc.cyl_height))
         err = state.error
-        err = err | jnp.where(state.nbr.did_buffer_overflow != 0, ERR_NEIGHBOR_OVERFLOW, 0)
+        code = state.nbr.error.code
+        err = err | jnp.where(code & PEC.NEIGHBOR_LIST_OVERFLOW, ERR_NEIGHBOR_OVERFLOW, 0)
+        err = err | jnp.where(code & PEC.CELL_LIST_OVERFLOW, ERR_CELL_OVERFLOW, 0)
         err = err | jnp.where(max_delta > sc.max_overlap * 2 * sc.radius, ERR_OVERLAP, 0)
         err = err | jnp.where(escaped, ERR_ESCAPED, 0)
         return state.set(force=force, torque=torque, pair_shear=out.shear, pair_roll=out.roll,
@@ -331,6 +367,10 @@ class DEM:
 
     def _with_pair_history(self, state: State, hist) -> State:
         return state.set(pair_shear=hist[0], pair_roll=hist[1], pair_touch=hist[2])
+
+
+def _round_up(n: int, k: int) -> int:
+    return int(-(-n // k) * k)
 
 
 def build(scene) -> DEM:
