@@ -46,13 +46,22 @@ def _blocks(dem: DEM, steps_per_series: int, series_per_snap: int, batched: bool
     if batched:
         kick = jax.vmap(dem.kick_drift)
         need = jax.vmap(dem.needs_rebuild)
-        rebuild = jax.vmap(dem.rebuild)
         fkick = jax.vmap(dem.force_kick)
+
+        def rebuild_members(s, p, flags):
+            # A vmapped cond is a select: every member would rebuild whenever one
+            # needs it. Loop over the members instead and rebuild only those.
+            def body(b, sb):
+                take = lambda x: jax.lax.dynamic_index_in_dim(x, b, keepdims=False)  # noqa: E731
+                sm, pm = jax.tree_util.tree_map(take, sb), jax.tree_util.tree_map(take, p)
+                sm = jax.lax.cond(flags[b], lambda x: dem.rebuild(x, pm), lambda x: x, sm)
+                return jax.tree_util.tree_map(lambda x, y: x.at[b].set(y), sb, sm)
+            return jax.lax.fori_loop(0, flags.shape[0], body, s)
 
         def step(s, p):
             s = kick(s, p)
-            # One decision for the whole batch: a vmapped cond would rebuild every step.
-            s = jax.lax.cond(jnp.any(need(s, p)), lambda x: rebuild(x, p), lambda x: x, s)
+            flags = need(s, p)
+            s = jax.lax.cond(jnp.any(flags), lambda x: rebuild_members(x, p, flags), lambda x: x, s)
             return fkick(s, p)
 
         ke = jax.vmap(dem.kinetic_energy)
