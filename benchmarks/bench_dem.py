@@ -22,7 +22,7 @@ import time
 
 
 def run_precision(precision: str, state_file: str | None, batches, steps: int, skin=None,
-                  repeats: int = 3) -> list[dict]:
+                  repeats: int = 5) -> list[dict]:
     """Child process body: one precision per process (x64 is chosen once per process)."""
     import vigs_jax  # noqa: F401  (XLA flags)
     from vigs_jax._platform import set_precision
@@ -109,10 +109,12 @@ def main():
     import jax
     machine = f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, jax {jax.__version__}"
     print(f"\nmachine: {machine}\n")
+    # Ratio on wall seconds per simulated second of the same scene (LIGGGHTS counts
+    # 800 + 223 layer spheres in its particle-steps, we count the 800 free ones).
     print("| precision | batch | particle-steps/s (all scenes) | per scene | wall s / sim s (per scene) | vs LIGGGHTS 1 core |")
     print("|---|---|---|---|---|---|")
     for r in rows:
-        ratio = r["particle_steps_per_s"] / LIGGGHTS["particle_steps_per_s_1core"]
+        ratio = LIGGGHTS["wall_s_per_sim_s_1core"] / r["wall_s_per_sim_s_per_scene"]
         print(f"| {r['precision']} | {r['batch'] or 'single'} | {r['particle_steps_per_s']:.3g} | "
               f"{r['per_scene_particle_steps_per_s']:.3g} | {r['wall_s_per_sim_s_per_scene']:.1f} | {ratio:.2f}x |")
     if a.json:

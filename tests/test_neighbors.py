@@ -143,3 +143,30 @@ def test_overflow_reallocates_and_replays_exactly():
     # Round-off of differently shaped reductions (~1e-13 m here) is all that differs; the
     # packing is chaotic (x100 per 5 ms), so the horizon is one short chunk.
     np.testing.assert_allclose(np.asarray(a.pos), np.asarray(b.pos), rtol=0, atol=1e-11)
+
+
+def test_list_stays_exact_between_rebuilds():
+    """In a violently vibrated bed the list holds every touching pair at every step
+    between rebuilds (rebuild test d1 + d2 > skin), and every wall contact."""
+    n = 40
+    c = _bed_config(n=n)
+    c["vibration"] = {"amplitude": 0.01, "frequency": 50.0}
+    cfg, dem, p, s = setup(c, random_insertion(n, D / 2, 0.03, 0.026, 0.3, 4), capacity_factor=2.0)
+
+    def obs(dem, s, p):
+        return {"all": dem.all_positions(s.pos, s.phase, p), "idx": s.nbr.idx, "touch": s.pair_touch,
+                "wtouch": jnp.sum(s.wall_touch)}
+
+    _, o = trajectory(dem, s, p, 300, 7, observe=obs)      # 2100 steps, every 7th checked
+    allpos, idx, touch = np.asarray(o["all"]), np.asarray(o["idx"]), np.asarray(o["touch"])
+    checked = 0
+    for k in range(allpos.shape[0]):
+        want = {pr for pr in nb.brute_force_pairs(allpos[k], n, D)}
+        got = {(int(a), int(b)) for a, b, t in zip(idx[k, 0], idx[k, 1], touch[k]) if t}
+        assert got == want, f"record {k}"
+        checked += len(want)
+        # wall contacts: every sphere touching a wall is among the touching candidates
+        x, y, z = allpos[k, :n].T
+        gaps = np.stack([np.hypot(x, z) + D / 2 - 0.03, D / 2 - y, y + D / 2 - 0.1])
+        assert int(o["wtouch"][k]) == int(np.sum(gaps > 0))
+    assert checked > 200

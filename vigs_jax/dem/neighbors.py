@@ -58,9 +58,22 @@ def to_box(spec: ListSpec, pos):
 
 
 def needs_rebuild(spec: ListSpec, nbr, pos) -> jnp.ndarray:
-    """Same test jax-md applies: any sphere moved more than skin/2 since the last build."""
+    """True when the two largest displacements since the last build add up to the skin.
+
+    A pair missing from the list was farther apart than cutoff + skin at the build;
+    it can touch only after its two spheres moved a total of more than the skin, so
+    the list stays exact until d_1 + d_2 > skin. This is looser than jax-md's own
+    test (d_1 > skin/2), which therefore always agrees to rebuild when asked; a bed
+    whose few fastest spheres leave the rest behind rebuilds less often. Wall
+    candidates (gap < skin at the build) stay exact too, since d_1 < skin.
+    """
     d2 = jnp.sum((to_box(spec, pos) - nbr.reference_position) ** 2, axis=-1)
-    return jnp.any(d2 > (spec.skin / 2.0) ** 2)
+    if d2.shape[0] < 2:
+        return jnp.any(d2 > (spec.skin / 2.0) ** 2)
+    k = jnp.argmax(d2)
+    first = d2[k]
+    second = jnp.max(d2.at[k].set(0.0))         # two reductions: cheaper than top_k on CPU
+    return jnp.sqrt(first) + jnp.sqrt(second) > spec.skin
 
 
 def pair_keys(idx, n_total: int):
