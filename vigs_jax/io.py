@@ -45,7 +45,7 @@ SERIES_FIELDS = {
 
 # State fields saved in the checkpoint (None-valued ones are skipped).
 _CKPT_ARRAYS = ("pos", "vel", "omega", "force", "torque", "phase", "step", "pair_shear", "wall_rows",
-                "pair_roll", "pair_touch", "wall_shear", "wall_roll", "wall_touch", "counts", "error")
+                "pair_roll", "pair_touch", "pair_active", "wall_shear", "wall_roll", "wall_touch", "counts", "error")
 
 
 def _appendable(group, name, shape_tail, dtype, units, chunk_t=16):

@@ -127,13 +127,13 @@ def fit_capacity(dem: DEM, state: State, params, slack: float = 1.5) -> State:
     """
     if state.pos.ndim != 2:
         return state
+    from .dem.model import Capacities
+
     mult = dem.scene.capacity_multiplier
-    pairs, rows = dem.occupancy(state)
-    cap, cap_w = state.nbr.idx.shape[1], state.wall_rows.shape[0]
-    cells, cells_now = state.nbr.cell_list_capacity or 0, dem.cell_occupancy(state, params)
-    if (cap > slack * mult * pairs + 64 or cap_w > slack * mult * rows + 64
-            or cells > slack * mult * cells_now + 2):
-        return dem.resize(state, params, int(pairs * mult), int(rows * mult))
+    have, need = dem.capacities(state), dem.occupancy(state, params)
+    if any(h is not None and h > slack * mult * n + 64 for h, n in zip(have, need)):
+        return dem.resize(state, params, Capacities(int(need.pairs * mult), int(need.active * mult),
+                                                    int(need.walls * mult), None))
     return state
 
 
@@ -142,20 +142,14 @@ def reallocate(dem: DEM, state: State, params, batched: bool, which: int = ERR_A
     if not batched:
         return dem.reallocate(state, params, which=which)
     members = [jax.tree_util.tree_map(lambda a: a[b], (state, params)) for b in range(state.pos.shape[0])]
-    from .dem.model import ERR_CELL_OVERFLOW, ERR_NEIGHBOR_OVERFLOW, ERR_WALL_OVERFLOW
+    from .dem.model import Capacities, grown
 
-    grow = lambda n, bit: int(math.ceil(n * 1.5)) if which & bit else n  # noqa: E731
-    cap = grow(state.nbr.idx.shape[-1], ERR_NEIGHBOR_OVERFLOW)
-    cap_w = grow(state.wall_rows.shape[-1], ERR_WALL_OVERFLOW)
-    cells = state.nbr.cell_list_capacity
-    cells = None if cells is None else grow(cells, ERR_CELL_OVERFLOW)
-    grown = [dem.resize(s, p, cap, cap_w, cells) for s, p in members]
+    target = grown(dem.capacities(state), which)
+    members_grown = [dem.resize(s, p, target) for s, p in members]
     # members may need different sizes: bring all to the largest (shapes must match)
-    cap = max(g.nbr.idx.shape[1] for g in grown)
-    cap_w = max(g.wall_rows.shape[0] for g in grown)
-    cells = None if cells is None else max(g.nbr.cell_list_capacity for g in grown)
-    grown = [dem.resize(s, p, cap, cap_w, cells) for s, p in members]
-    return stack_states(grown)
+    caps = [dem.capacities(g) for g in members_grown]
+    target = Capacities(*(None if c[0] is None else max(c) for c in zip(*caps)))
+    return stack_states([dem.resize(s, p, target) for s, p in members])
 
 
 def stack_states(states):

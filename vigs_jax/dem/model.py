@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import dataclasses as _dc
 import math
-from typing import Any
+from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -34,11 +34,13 @@ ERR_OVERLAP = 4
 ERR_ESCAPED = 8
 ERR_WALL_OVERFLOW = 16
 ERR_CELL_OVERFLOW = 32
-ERR_ANY_OVERFLOW = ERR_NEIGHBOR_OVERFLOW | ERR_WALL_OVERFLOW | ERR_CELL_OVERFLOW
+ERR_ACTIVE_OVERFLOW = 64
+ERR_ANY_OVERFLOW = ERR_NEIGHBOR_OVERFLOW | ERR_WALL_OVERFLOW | ERR_CELL_OVERFLOW | ERR_ACTIVE_OVERFLOW
 ERROR_TEXT = {
     ERR_NEIGHBOR_OVERFLOW: "neighbour-list overflow",
     ERR_WALL_OVERFLOW: "wall-candidate overflow",
     ERR_CELL_OVERFLOW: "cell-list overflow",
+    ERR_ACTIVE_OVERFLOW: "touching-pair buffer overflow",
     ERR_NONFINITE: "non-finite particle position or velocity",
     ERR_OVERLAP: "overlap above scene.max_overlap",
     ERR_ESCAPED: "a particle left the container",
@@ -59,6 +61,10 @@ class State:
     nbr: jax-md NeighborList over free + layer spheres, capacity C.
     pair_shear: (C, 3) tangential history [m]; pair_roll: (C, 3) EPSD2 torque or None.
     pair_touch: (C,) bool contact flag of the previous step.
+    pair_active: (K,) int32 list slots of the touching pairs (empty = C). The contact
+      law runs on these K slots only: in a fluidised bed a few percent of the list's
+      slots touch (41 of 1728 in the paper scene), so compacting them first is
+      much cheaper than evaluating every slot.
     wall_rows: (Cw,) int32 candidate wall contacts (rows wall*N + i, see walls.py).
     wall_shear: (Cw, 3), wall_roll: (Cw, 3) or None, wall_touch: (Cw,) — the same
       for the side wall, bottom lid and top lid.
@@ -77,6 +83,7 @@ class State:
     pair_shear: jnp.ndarray
     pair_roll: Any
     pair_touch: jnp.ndarray
+    pair_active: jnp.ndarray
     wall_rows: jnp.ndarray
     wall_shear: jnp.ndarray
     wall_roll: Any
@@ -87,6 +94,16 @@ class State:
 
 def sphere_mass(density, radius):
     return density * (4.0 / 3.0) * math.pi * radius**3
+
+
+class Capacities(NamedTuple):
+    """Static buffer sizes of a state: pair-list slots, touching pairs, wall
+    candidates, cell-list slots per cell (None without a cell list)."""
+
+    pairs: int
+    active: int
+    walls: int
+    cells: int | None
 
 
 @_dc.dataclass(frozen=True, eq=False)
@@ -136,13 +153,14 @@ class DEM:
         nbr = self.nbr_fns.allocate(nb.to_box(self.spec, self.all_positions(pos, phase, params)),
                                     extra_capacity=extra_capacity)
         cap = nbr.idx.shape[1]
+        k = _round_up(max(64, int(self._touching_now(pos, nbr, params) * 2 * sc.capacity_multiplier)), 64)
         roll = self.scene.rolling_model == "epsd2"
         state = State(
             pos=pos, vel=zeros if vel is None else jnp.asarray(vel, dt),
             omega=zeros if omega is None else jnp.asarray(omega, dt),
             force=zeros, torque=zeros, phase=phase, step=jnp.zeros((), jnp.int32), nbr=nbr,
             pair_shear=jnp.zeros((cap, 3), dt), pair_roll=jnp.zeros((cap, 3), dt) if roll else None,
-            pair_touch=jnp.zeros((cap,), bool),
+            pair_touch=jnp.zeros((cap,), bool), pair_active=jnp.full((k,), cap, jnp.int32),
             wall_rows=rows, wall_shear=jnp.zeros((cw, 3), dt),
             wall_roll=jnp.zeros((cw, 3), dt) if roll else None,
             wall_touch=jnp.zeros((cw,), bool), counts=jnp.zeros((5,), jnp.int32),
@@ -151,18 +169,18 @@ class DEM:
         state = self.evaluate(state, params)
         return state.set(counts=jnp.zeros((5,), jnp.int32))
 
-    def reallocate(self, state: State, params, factor: float = 1.5, which: int = ERR_ANY_OVERFLOW) -> State:
-        """A copy of ``state`` whose overflowed capacities are ``factor`` x larger (host call).
+    def capacities(self, state: State) -> Capacities:
+        return Capacities(state.nbr.idx.shape[-1], state.pair_active.shape[-1], state.wall_rows.shape[-1],
+                          state.nbr.cell_list_capacity)
 
-        ``which``: ERR_*_OVERFLOW bits naming what overflowed (pair list, wall
-        candidates, cell list); the others keep their size. Used by the driver
-        after an overflow; the history is carried over by partner identity.
+    def reallocate(self, state: State, params, factor: float = 1.5, which: int = ERR_ANY_OVERFLOW) -> State:
+        """A copy of ``state`` whose overflowed buffers are ``factor`` x larger (host call).
+
+        ``which``: ERR_*_OVERFLOW bits naming what overflowed (pair list, touching
+        pairs, wall candidates, cell list); the others keep their size. Used by the
+        driver after an overflow; the history is carried over by partner identity.
         """
-        grow = lambda n, bit: int(math.ceil(n * factor)) if which & bit else n  # noqa: E731
-        cells = state.nbr.cell_list_capacity
-        return self.resize(state, params, grow(state.nbr.idx.shape[1], ERR_NEIGHBOR_OVERFLOW),
-                           grow(state.wall_rows.shape[0], ERR_WALL_OVERFLOW),
-                           None if cells is None else grow(cells, ERR_CELL_OVERFLOW))
+        return self.resize(state, params, grown(self.capacities(state), which, factor))
 
     def cell_occupancy(self, state: State, params) -> int:
         """Most spheres in one cell of the cell list now (host call)."""
@@ -172,31 +190,42 @@ class DEM:
         _, counts = np.unique(np.floor(pos / state.nbr.cell_size).astype(np.int64), axis=0, return_counts=True)
         return int(counts.max())
 
-    def occupancy(self, state: State) -> tuple[int, int]:
-        """(pairs in the list, wall candidates) at the last rebuild (host call)."""
-        return (int(np.sum(np.asarray(state.nbr.idx[0]) < self.spec.n_total)),
-                int(np.sum(np.asarray(state.wall_rows) < 3 * self.scene.n_particles)))
+    def occupancy(self, state: State, params) -> Capacities:
+        """What the buffers hold now (host call): pairs in the list at the last
+        rebuild, touching pairs, wall candidates, most spheres in one cell."""
+        return Capacities(int(np.sum(np.asarray(state.nbr.idx[0]) < self.spec.n_total)),
+                          int(np.sum(np.asarray(state.pair_touch))),
+                          int(np.sum(np.asarray(state.wall_rows) < 3 * self.scene.n_particles)),
+                          self.cell_occupancy(state, params))
 
-    def resize(self, state: State, params, pair_capacity: int, wall_capacity: int,
-               cell_capacity: int | None = None) -> State:
-        """Rebuild both lists now with the given capacities (at least what the
-        current positions need x capacity_multiplier), rounded up to multiples of
-        64 so that a run reuses few compiled shapes. ``cell_capacity`` (None = what
-        the positions need x the multiplier) sets the cell list. History carried over."""
+    def _touching_now(self, pos, nbr, params) -> int:
+        allpos = np.asarray(self.all_positions(jnp.asarray(pos), jnp.zeros((2,), pos.dtype), params))
+        i, j = np.asarray(nbr.idx)
+        ok = i < self.spec.n_total
+        d = np.linalg.norm(allpos[i[ok]] - allpos[j[ok]], axis=-1)
+        return int(np.sum(d < 2 * self.scene.radius))
+
+    def resize(self, state: State, params, caps: Capacities) -> State:
+        """Rebuild the lists now with capacities ``caps`` (each at least what the
+        current positions need x capacity_multiplier; cells None = what they need),
+        rounded up to multiples of 64 so that a run reuses few compiled shapes.
+        History carried over by partner identity."""
         sc = self.scene
         allpos = nb.to_box(self.spec, self.all_positions(state.pos, state.phase, params))
         new = self.nbr_fns.allocate(allpos)
-        cap = _round_up(max(pair_capacity, new.idx.shape[1]), 64)
+        cap = _round_up(max(caps.pairs, new.idx.shape[1]), 64)
         pad = jnp.full((2, cap - new.idx.shape[1]), self.spec.n_total, new.idx.dtype)
         cells = new.cell_list_capacity
         if cells is not None:
-            cells = max(cells, cell_capacity or 0)
+            cells = max(cells, caps.cells or 0)
         new = _dc.replace(new, idx=jnp.concatenate([new.idx, pad], axis=1), max_occupancy=cap,
                           cell_list_capacity=cells)
         hist = nb.remap_history(state.nbr.idx, new.idx, self.spec.n_total, self._pair_history(state))
         state = self._with_pair_history(state.set(nbr=new), hist)
-        cw = max(wall_capacity, walls.initial_capacity(state.pos, sc.radius, sc.cyl_radius, sc.cyl_height,
-                                                       sc.skin, sc.capacity_multiplier))
+        k = _round_up(max(caps.active, int(np.sum(np.asarray(hist[2])) * sc.capacity_multiplier), 64), 64)
+        state = state.set(pair_active=jnp.full((k,), cap, jnp.int32))
+        cw = max(caps.walls, walls.initial_capacity(state.pos, sc.radius, sc.cyl_radius, sc.cyl_height,
+                                                    sc.skin, sc.capacity_multiplier))
         state = self._rebuild_walls(state, _round_up(cw, 64))
         return state.set(error=state.error & ~ERR_ANY_OVERFLOW)
 
@@ -282,23 +311,38 @@ class DEM:
             if self.n_wall else state.vel
         allomega = jnp.concatenate([state.omega, jnp.zeros((self.n_wall, 3), dtp)]) if self.n_wall else state.omega
         i, j = state.nbr.idx[0], state.nbr.idx[1]
+        cap = i.shape[0]
         valid = i < ntot
         ii, jj = jnp.where(valid, i, 0), jnp.where(valid, j, 0)
         dr = allpos[ii] - allpos[jj]
         r2 = jnp.sum(dr * dr, axis=-1)
         ok = valid & (r2 > 0)
-        r = jnp.sqrt(jnp.where(ok, r2, 1.0))
-        en = dr / r[:, None]
-        delta = jnp.where(ok, 2.0 * rad - r, -1.0)
-        ones = jnp.ones_like(delta)
-        out = contact_forces(delta, en, allvel[ii], allvel[jj], allomega[ii], allomega[jj],
+        delta = jnp.where(ok, 2.0 * rad - jnp.sqrt(jnp.where(ok, r2, 1.0)), -1.0)
+        touch = delta > 0
+        # Compact the touching slots (K of C) and run the contact law on those only.
+        k = state.pair_active.shape[0]
+        (act,) = jnp.nonzero(touch, size=k, fill_value=cap)
+        act = act.astype(jnp.int32)
+        on = act < cap
+        sl = jnp.where(on, act, 0)
+        ai, aj = ii[sl], jj[sl]
+        a_dr = dr[sl]
+        a_r = jnp.sqrt(jnp.where(on, r2[sl], 1.0))
+        a_delta = jnp.where(on, delta[sl], -1.0)
+        ones = jnp.ones_like(a_delta)
+        out = contact_forces(a_delta, a_dr / a_r[:, None], allvel[ai], allvel[aj], allomega[ai], allomega[aj],
                              rad * ones, rad * ones, 0.5 * rad * ones, 0.5 * m * ones, False,
-                             state.pair_shear, state.pair_roll, mat, params.dt, **kw)
-        seg = jnp.where(valid, i, ntot)
-        segj = jnp.where(valid, j, ntot)
+                             state.pair_shear[sl], None if state.pair_roll is None else state.pair_roll[sl],
+                             mat, params.dt, **kw)
+        seg = jnp.where(on, ai, ntot)
+        segj = jnp.where(on, aj, ntot)
         f_all = jnp.zeros((ntot + 1, 3), dtp).at[seg].add(out.force_i).at[segj].add(-out.force_i)
         t_all = jnp.zeros((ntot + 1, 3), dtp).at[seg].add(out.torque_i).at[segj].add(out.torque_j)
         force, torque = f_all[:n], t_all[:n]
+        scatter = lambda a: jnp.zeros((cap,) + a.shape[1:], a.dtype).at[act].set(a, mode="drop")  # noqa: E731
+        pair_shear = scatter(out.shear)
+        pair_roll = None if out.roll is None else scatter(out.roll)
+        active_over = jnp.sum(touch) > k
 
         # Side wall, bottom lid, top lid: the candidate rows only.
         w_delta, w_en, w_i, w_id = walls.geometry(state.pos, state.wall_rows, rad, sc.cyl_radius, sc.cyl_height)
@@ -315,7 +359,7 @@ class DEM:
         rxz2 = x * x + z * z
 
         # New contacts (paper Fig. 8) and guards.
-        new_pair = out.touching & ~state.pair_touch
+        new_pair = touch & ~state.pair_touch
         to_layer = j >= n
         y_mid = 0.5 * (allpos[ii, 1] + allpos[jj, 1])
         low = y_mid <= sc.count_split_height
@@ -332,8 +376,9 @@ class DEM:
         err = err | jnp.where(code & PEC.CELL_LIST_OVERFLOW, ERR_CELL_OVERFLOW, 0)
         err = err | jnp.where(max_delta > sc.max_overlap * 2 * sc.radius, ERR_OVERLAP, 0)
         err = err | jnp.where(escaped, ERR_ESCAPED, 0)
-        return state.set(force=force, torque=torque, pair_shear=out.shear, pair_roll=out.roll,
-                         pair_touch=out.touching, wall_shear=wout.shear, wall_roll=wout.roll,
+        err = err | jnp.where(active_over, ERR_ACTIVE_OVERFLOW, 0)
+        return state.set(force=force, torque=torque, pair_shear=pair_shear, pair_roll=pair_roll,
+                         pair_touch=touch, pair_active=act, wall_shear=wout.shear, wall_roll=wout.roll,
                          wall_touch=wout.touching, counts=counts, error=err.astype(jnp.int32))
 
     # ---- observables ----------------------------------------------------------
@@ -371,6 +416,13 @@ class DEM:
 
 def _round_up(n: int, k: int) -> int:
     return int(-(-n // k) * k)
+
+
+def grown(caps: Capacities, which: int, factor: float = 1.5) -> Capacities:
+    """``caps`` with the buffers named by the ERR_*_OVERFLOW bits in ``which`` grown."""
+    g = lambda n, bit: n if n is None or not which & bit else int(math.ceil(n * factor))  # noqa: E731
+    return Capacities(g(caps.pairs, ERR_NEIGHBOR_OVERFLOW), g(caps.active, ERR_ACTIVE_OVERFLOW),
+                      g(caps.walls, ERR_WALL_OVERFLOW), g(caps.cells, ERR_CELL_OVERFLOW))
 
 
 def build(scene) -> DEM:
