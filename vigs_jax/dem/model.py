@@ -152,6 +152,7 @@ class DEM:
         phase = jnp.zeros((2,), dt)
         nbr = self.nbr_fns.allocate(nb.to_box(self.spec, self.all_positions(pos, phase, params)),
                                     extra_capacity=extra_capacity)
+        nbr = _with_capacity(nbr, nbr.idx.shape[1], nbr.cell_list_capacity, self.spec.n_total)
         cap = nbr.idx.shape[1]
         k = _round_up(max(64, int(self._touching_now(pos, nbr, params) * 2 * sc.capacity_multiplier)), 64)
         roll = self.scene.rolling_model == "epsd2"
@@ -213,13 +214,11 @@ class DEM:
         sc = self.scene
         allpos = nb.to_box(self.spec, self.all_positions(state.pos, state.phase, params))
         new = self.nbr_fns.allocate(allpos)
-        cap = _round_up(max(caps.pairs, new.idx.shape[1]), 64)
-        pad = jnp.full((2, cap - new.idx.shape[1]), self.spec.n_total, new.idx.dtype)
         cells = new.cell_list_capacity
         if cells is not None:
             cells = max(cells, caps.cells or 0)
-        new = _dc.replace(new, idx=jnp.concatenate([new.idx, pad], axis=1), max_occupancy=cap,
-                          cell_list_capacity=cells)
+        new = _with_capacity(new, max(caps.pairs, new.idx.shape[1]), cells, self.spec.n_total)
+        cap = new.idx.shape[1]
         hist = nb.remap_history(state.nbr.idx, new.idx, self.spec.n_total, self._pair_history(state))
         state = self._with_pair_history(state.set(nbr=new), hist)
         k = _round_up(max(caps.active, int(np.sum(np.asarray(hist[2])) * sc.capacity_multiplier), 64), 64)
@@ -310,7 +309,13 @@ class DEM:
         allvel = jnp.concatenate([state.vel, jnp.zeros((self.n_wall, 3), dtp).at[:, 1].set(wall_v)]) \
             if self.n_wall else state.vel
         allomega = jnp.concatenate([state.omega, jnp.zeros((self.n_wall, 3), dtp)]) if self.n_wall else state.omega
-        i, j = state.nbr.idx[0], state.nbr.idx[1]
+        idx, shear, roll = state.nbr.idx, state.pair_shear, state.pair_roll
+        cap0 = idx.shape[1]
+        if cap0 == 0:  # a lone sphere has an empty list: use one empty slot (static)
+            idx = jnp.full((2, 1), ntot, idx.dtype)
+            shear = jnp.zeros((1, 3), dtp)
+            roll = None if roll is None else jnp.zeros((1, 3), dtp)
+        i, j = idx[0], idx[1]
         cap = i.shape[0]
         valid = i < ntot
         ii, jj = jnp.where(valid, i, 0), jnp.where(valid, j, 0)
@@ -332,14 +337,13 @@ class DEM:
         ones = jnp.ones_like(a_delta)
         out = contact_forces(a_delta, a_dr / a_r[:, None], allvel[ai], allvel[aj], allomega[ai], allomega[aj],
                              rad * ones, rad * ones, 0.5 * rad * ones, 0.5 * m * ones, False,
-                             state.pair_shear[sl], None if state.pair_roll is None else state.pair_roll[sl],
-                             mat, params.dt, **kw)
+                             shear[sl], None if roll is None else roll[sl], mat, params.dt, **kw)
         seg = jnp.where(on, ai, ntot)
         segj = jnp.where(on, aj, ntot)
         f_all = jnp.zeros((ntot + 1, 3), dtp).at[seg].add(out.force_i).at[segj].add(-out.force_i)
         t_all = jnp.zeros((ntot + 1, 3), dtp).at[seg].add(out.torque_i).at[segj].add(out.torque_j)
         force, torque = f_all[:n], t_all[:n]
-        scatter = lambda a: jnp.zeros((cap,) + a.shape[1:], a.dtype).at[act].set(a, mode="drop")  # noqa: E731
+        scatter = lambda a: jnp.zeros((cap0,) + a.shape[1:], a.dtype).at[act].set(a, mode="drop")  # noqa: E731
         pair_shear = scatter(out.shear)
         pair_roll = None if out.roll is None else scatter(out.roll)
         active_over = jnp.sum(touch) > k
@@ -378,7 +382,7 @@ class DEM:
         err = err | jnp.where(escaped, ERR_ESCAPED, 0)
         err = err | jnp.where(active_over, ERR_ACTIVE_OVERFLOW, 0)
         return state.set(force=force, torque=torque, pair_shear=pair_shear, pair_roll=pair_roll,
-                         pair_touch=touch, pair_active=act, wall_shear=wout.shear, wall_roll=wout.roll,
+                         pair_touch=touch[:cap0], pair_active=act, wall_shear=wout.shear, wall_roll=wout.roll,
                          wall_touch=wout.touching, counts=counts, error=err.astype(jnp.int32))
 
     # ---- observables ----------------------------------------------------------
@@ -416,6 +420,15 @@ class DEM:
 
 def _round_up(n: int, k: int) -> int:
     return int(-(-n // k) * k)
+
+
+def _with_capacity(nbr, pairs: int, cells, n_total: int):
+    """``nbr`` padded with empty slots to ``pairs`` rounded up to 64, but not past
+    jax-md's limit of N (N - 1) / 2 pairs; cell list ``cells``."""
+    cap = min(_round_up(max(pairs, 1), 64), n_total * (n_total - 1) // 2)
+    pad = jnp.full((2, cap - nbr.idx.shape[1]), n_total, nbr.idx.dtype)
+    return _dc.replace(nbr, idx=jnp.concatenate([nbr.idx, pad], axis=1), max_occupancy=cap,
+                       cell_list_capacity=cells)
 
 
 def grown(caps: Capacities, which: int, factor: float = 1.5) -> Capacities:
