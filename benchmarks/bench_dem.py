@@ -34,7 +34,7 @@ def run_precision(precision: str, state_file: str | None, batches, steps: int, s
 
     from vigs_jax import config
     from vigs_jax.dem.model import build
-    from vigs_jax.run import advance, chunk_fn, simulate, stack_states
+    from vigs_jax.run import advance, chunk_fn, fit_capacity, simulate, stack_states
 
     cfg = config.load("paper_vdgs", {"precision": precision, **({"scene": {"neighbor": {"skin": skin}}} if skin else {})})
     dem = build(cfg.scene)
@@ -47,6 +47,9 @@ def run_precision(precision: str, state_file: str | None, batches, steps: int, s
                                    omega=g["angular_velocity"][-1])
     else:
         state = simulate(cfg, None, progress=False, duration=0.2).state
+    # one chunk, then the buffer sizes the driver would use for this bed
+    state = advance(dem, state, params, 250, 1, steps // 250)[0]
+    state = fit_capacity(dem, state, params, slack=1.0)
     dt = float(cfg.raw["time"]["dt"])
     n_free = cfg.scene.n_particles
     out = []
@@ -76,7 +79,8 @@ def run_precision(precision: str, state_file: str | None, batches, steps: int, s
             "per_scene_particle_steps_per_s": n_free * steps / wall,
             "wall_s_per_sim_s": wall / (steps * dt),
             "wall_s_per_sim_s_per_scene": wall / (steps * dt) / scenes,
-            "capacity": int(new.nbr.idx.shape[-1]), "overflow": overflow, "skin": cfg.scene.skin,
+            "capacity": int(new.nbr.idx.shape[-1]), "active": int(new.pair_active.shape[-1]),
+            "overflow": overflow, "skin": cfg.scene.skin,
         })
         print(json.dumps(out[-1]), flush=True)
     return out

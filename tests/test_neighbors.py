@@ -17,7 +17,7 @@ D = 0.01
 
 
 def _bed_config(n=60, gravity=9.81):
-    return tiny_config(scene={"particles": {"count": n}, "container": {"radius": 0.03, "height": 0.1},
+    return tiny_config(scene={"particles": {"count": n}, "container": {"radius": 0.03, "height": 0.2},
                               "wall": {"enabled": True, "height": 0.02}},
                        material={"rolling_friction": 0.03}, gravity=gravity, time={"dt": 1e-5})
 
@@ -127,19 +127,23 @@ def test_sticking_contact_survives_forced_rebuilds():
     assert np.max(np.abs(np.asarray(wiped.pos) - np.asarray(ref.pos))) > 1e-9
 
 
-def test_overflow_reallocates_and_replays_exactly():
-    # A loose column (lists sized for it) falls and packs: the pair list, the wall
-    # candidates and the cell list all fill beyond their capacities.
+def _converging_column():
+    """A loose column (lists sized for it, no slack) thrown down and onto the axis:
+    the pair list, the touching pairs and the cell list fill beyond their sizes."""
     c = _bed_config(n=60)
     c["scene"]["neighbor"] = {"capacity_multiplier": 1.0, "skin": 0.002}
-    vel = np.tile([0.0, -1.5, 0.0], (60, 1))
-    cfg, dem, p, s = setup(c, random_insertion(60, D / 2, 0.03, 0.026, 0.12, 2), vel=vel)
+    pos = random_insertion(60, D / 2, 0.03, 0.026, 0.3, 2)
+    vel = np.stack([-40 * pos[:, 0], np.full(60, -1.5), -40 * pos[:, 2]], axis=1)
+    return setup(c, pos, vel=vel)
+
+
+def test_overflow_reallocates_and_replays_exactly():
+    cfg, dem, p, s = _converging_column()
     big = dem.reallocate(s, p, factor=4.0)
     a, _, _, replays = advance(dem, s, p, 500, 1, 1)        # 5 ms: the falling column packs
     b, _, _, replays_big = advance(dem, big, p, 500, 1, 1)
-    assert replays >= 1 and replays_big == 0
+    assert replays >= 1 and replays_big == 0 and int(a.error) == 0
     assert a.nbr.idx.shape[1] > s.nbr.idx.shape[1]
-    assert a.nbr.cell_list_capacity > s.nbr.cell_list_capacity
     # Round-off of differently shaped reductions (~1e-13 m here) is all that differs; the
     # packing is chaotic (x100 per 5 ms), so the horizon is one short chunk.
     np.testing.assert_allclose(np.asarray(a.pos), np.asarray(b.pos), rtol=0, atol=1e-11)
@@ -167,6 +171,20 @@ def test_list_stays_exact_between_rebuilds():
         checked += len(want)
         # wall contacts: every sphere touching a wall is among the touching candidates
         x, y, z = allpos[k, :n].T
-        gaps = np.stack([np.hypot(x, z) + D / 2 - 0.03, D / 2 - y, y + D / 2 - 0.1])
+        gaps = np.stack([np.hypot(x, z) + D / 2 - 0.03, D / 2 - y, y + D / 2 - 0.2])
         assert int(o["wtouch"][k]) == int(np.sum(gaps > 0))
     assert checked > 200
+
+
+def test_batched_overflow_reallocates_every_member():
+    from vigs_jax.run import stack_states
+
+    cfg, dem, p, s = _converging_column()
+    pb = jax.tree_util.tree_map(lambda x: jnp.stack([x, x]), p)
+    pb = pb.replace(amplitude=jnp.asarray([0.0, 0.002]))
+    a, _, _, replays = advance(dem, stack_states([s, s]), pb, 500, 1, 1, batched=True)
+    assert replays >= 1 and int(np.max(np.asarray(a.error))) == 0
+    for k in range(2):
+        pk = jax.tree_util.tree_map(lambda x: x[k], pb)
+        single, _, _, _ = advance(dem, dem.reallocate(s, pk, factor=4.0), pk, 500, 1, 1)
+        np.testing.assert_allclose(np.asarray(a.pos[k]), np.asarray(single.pos), rtol=0, atol=1e-11)

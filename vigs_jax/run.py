@@ -118,22 +118,26 @@ def advance(dem: DEM, state: State, params, steps_per_series: int, series_per_sn
                           "scene.neighbor.capacity_multiplier or check for a blow-up")
 
 
-def fit_capacity(dem: DEM, state: State, params, slack: float = 1.5) -> State:
-    """Shrink the lists when they hold more than ``slack`` x what the bed needs now.
+def fit_capacity(dem: DEM, state: State, params, slack: float = 1.6) -> State:
+    """Shrink the buffers when one holds more than ``slack`` x what the bed needs now.
 
     A settled bed needs far more pairs than a fluidised one; keeping the settled
-    capacity would make every step evaluate mostly empty slots. Capacities are
-    rounded to multiples of 64, so a run compiles few chunk shapes.
+    capacity would make every step carry mostly empty slots. New sizes: 1.15 x the
+    need (1.5 x for touching pairs, whose count swings over a cycle) times the
+    capacity multiplier, quantised so that a run compiles few chunk shapes; the cell
+    list is re-sized to what the positions need.
     """
-    if state.pos.ndim != 2:
-        return state
     from .dem.model import Capacities
 
+    if state.pos.ndim != 2:
+        return state
     mult = dem.scene.capacity_multiplier
     have, need = dem.capacities(state), dem.occupancy(state, params)
-    if any(h is not None and h > slack * mult * n + 64 for h, n in zip(have, need)):
-        return dem.resize(state, params, Capacities(int(need.pairs * mult), int(need.active * mult),
-                                                    int(need.walls * mult), None))
+    margin = Capacities(64, 64, 64, 2)
+    if any(h is not None and h > slack * mult * n + m for h, n, m in zip(have, need, margin)):
+        return dem.resize(state, params, Capacities(int(1.15 * need.pairs * mult),
+                                                    int(1.5 * need.active * mult),
+                                                    int(1.15 * need.walls * mult), None))
     return state
 
 
@@ -154,9 +158,16 @@ def reallocate(dem: DEM, state: State, params, batched: bool, which: int = ERR_A
 
 def stack_states(states):
     """Stack single-scene states (same capacity) into a batch along axis 0."""
+    import dataclasses as _dc
+
     caps = {s.nbr.idx.shape[1] for s in states}
     if len(caps) != 1:
         raise ValueError(f"states have different list capacities {sorted(caps)}")
+    # Each allocation makes its own (equivalent) jax-md function objects; the batch
+    # needs one set of static fields.
+    first = states[0].nbr
+    states = [s.set(nbr=_dc.replace(s.nbr, cell_list_fn=first.cell_list_fn, update_fn=first.update_fn))
+              for s in states]
     return jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *states)
 
 

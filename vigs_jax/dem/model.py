@@ -154,7 +154,9 @@ class DEM:
                                     extra_capacity=extra_capacity)
         nbr = _with_capacity(nbr, nbr.idx.shape[1], nbr.cell_list_capacity, self.spec.n_total)
         cap = nbr.idx.shape[1]
-        k = _round_up(max(64, int(self._touching_now(pos, nbr, params) * 2 * sc.capacity_multiplier)), 64)
+        # touching pairs: twice what touches now, and at least half the list (a bed
+        # that settles or is compressed by the layer touches in ~half its slots)
+        k = quantize(max(int(self._touching_now(pos, nbr, params) * 2 * sc.capacity_multiplier), cap // 2))
         roll = self.scene.rolling_model == "epsd2"
         state = State(
             pos=pos, vel=zeros if vel is None else jnp.asarray(vel, dt),
@@ -209,7 +211,7 @@ class DEM:
     def resize(self, state: State, params, caps: Capacities) -> State:
         """Rebuild the lists now with capacities ``caps`` (each at least what the
         current positions need x capacity_multiplier; cells None = what they need),
-        rounded up to multiples of 64 so that a run reuses few compiled shapes.
+        rounded up by :func:`quantize` so that a run reuses few compiled shapes.
         History carried over by partner identity."""
         sc = self.scene
         allpos = nb.to_box(self.spec, self.all_positions(state.pos, state.phase, params))
@@ -221,11 +223,11 @@ class DEM:
         cap = new.idx.shape[1]
         hist = nb.remap_history(state.nbr.idx, new.idx, self.spec.n_total, self._pair_history(state))
         state = self._with_pair_history(state.set(nbr=new), hist)
-        k = _round_up(max(caps.active, int(np.sum(np.asarray(hist[2])) * sc.capacity_multiplier), 64), 64)
+        k = quantize(max(caps.active, int(np.sum(np.asarray(hist[2])) * sc.capacity_multiplier)))
         state = state.set(pair_active=jnp.full((k,), cap, jnp.int32))
         cw = max(caps.walls, walls.initial_capacity(state.pos, sc.radius, sc.cyl_radius, sc.cyl_height,
                                                     sc.skin, sc.capacity_multiplier))
-        state = self._rebuild_walls(state, _round_up(cw, 64))
+        state = self._rebuild_walls(state, quantize(cw))
         return state.set(error=state.error & ~ERR_ANY_OVERFLOW)
 
     def _rebuild_walls(self, state: State, capacity: int) -> State:
@@ -422,10 +424,21 @@ def _round_up(n: int, k: int) -> int:
     return int(-(-n // k) * k)
 
 
+def quantize(n: int) -> int:
+    """Smallest buffer size >= n among 64 * 2^(k/2) (rounded to 64): few distinct
+    shapes, hence few recompiles, at most ~41 % slack."""
+    size = 64
+    k = 0
+    while size < n:
+        k += 1
+        size = _round_up(int(64 * 2 ** (k / 2)), 64)
+    return size
+
+
 def _with_capacity(nbr, pairs: int, cells, n_total: int):
     """``nbr`` padded with empty slots to ``pairs`` rounded up to 64, but not past
     jax-md's limit of N (N - 1) / 2 pairs; cell list ``cells``."""
-    cap = min(_round_up(max(pairs, 1), 64), n_total * (n_total - 1) // 2)
+    cap = min(quantize(max(pairs, 1)), n_total * (n_total - 1) // 2)
     pad = jnp.full((2, cap - nbr.idx.shape[1]), n_total, nbr.idx.dtype)
     return _dc.replace(nbr, idx=jnp.concatenate([nbr.idx, pad], axis=1), max_occupancy=cap,
                        cell_list_capacity=cells)
