@@ -264,7 +264,8 @@ class DEM:
         return nb.needs_rebuild(self.spec, state.nbr, self.all_positions(state.pos, state.phase, params))
 
     def rebuild(self, state: State, params) -> State:
-        """Rebuild the list now (jax-md still skips spheres that did not move enough)."""
+        """Rebuild the pair list (jax-md's own skin/2 test always agrees when
+        :meth:`needs_rebuild` is true) and the wall candidates, carrying the history."""
         allpos = self.all_positions(state.pos, state.phase, params)
         new = self.nbr_fns.update(nb.to_box(self.spec, allpos), state.nbr)
         hist = nb.remap_history(state.nbr.idx, new.idx, self.spec.n_total, self._pair_history(state))
