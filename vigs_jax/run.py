@@ -11,7 +11,6 @@ file and the checkpoint is replaced, so the file stays valid on any exit.
 from __future__ import annotations
 
 import functools
-import math
 import sys
 import time
 from typing import Any, Callable, NamedTuple
@@ -149,11 +148,12 @@ def reallocate(dem: DEM, state: State, params, batched: bool, which: int = ERR_A
     from .dem.model import Capacities, grown
 
     target = grown(dem.capacities(state), which)
-    members_grown = [dem.resize(s, p, target) for s, p in members]
-    # members may need different sizes: bring all to the largest (shapes must match)
-    caps = [dem.capacities(g) for g in members_grown]
+    resized = [dem.resize(s, p, target) for s, p in members]
+    # members may need different sizes: bring the others up to the largest (shapes must match)
+    caps = [dem.capacities(g) for g in resized]
     target = Capacities(*(None if c[0] is None else max(c) for c in zip(*caps)))
-    return stack_states([dem.resize(s, p, target) for s, p in members])
+    return stack_states([g if c == target else dem.resize(s, p, target)
+                         for g, c, (s, p) in zip(resized, caps, members)])
 
 
 def stack_states(states):

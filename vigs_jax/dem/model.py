@@ -138,20 +138,17 @@ class DEM:
         return jnp.concatenate([pos, w], axis=0)
 
     # ---- construction -------------------------------------------------------
-    def init_state(self, pos, params, vel=None, omega=None, extra_capacity: int = 0,
-                   wall_capacity: int | None = None) -> State:
+    def init_state(self, pos, params, vel=None, omega=None) -> State:
         """A state at rest (unless vel/omega given) with freshly allocated lists (host call)."""
         dt = self.dtype
         sc = self.scene
         n = sc.n_particles
         pos = jnp.asarray(pos, dt)
-        cw = wall_capacity or walls.initial_capacity(pos, sc.radius, sc.cyl_radius, sc.cyl_height, sc.skin,
-                                                      sc.capacity_multiplier)
+        cw = walls.initial_capacity(pos, sc.radius, sc.cyl_radius, sc.cyl_height, sc.skin, sc.capacity_multiplier)
         rows, _ = walls.candidates(pos, sc.radius, sc.cyl_radius, sc.cyl_height, sc.skin, cw)
         zeros = jnp.zeros((n, 3), dt)
         phase = jnp.zeros((2,), dt)
-        nbr = self.nbr_fns.allocate(nb.to_box(self.spec, self.all_positions(pos, phase, params)),
-                                    extra_capacity=extra_capacity)
+        nbr = self.nbr_fns.allocate(nb.to_box(self.spec, self.all_positions(pos, phase, params)))
         nbr = _with_capacity(nbr, nbr.idx.shape[1], nbr.cell_list_capacity, self.spec.n_total)
         cap = nbr.idx.shape[1]
         # touching pairs: twice what touches now, and at least half the list (a bed
@@ -437,7 +434,7 @@ def quantize(n: int) -> int:
 
 
 def _with_capacity(nbr, pairs: int, cells, n_total: int):
-    """``nbr`` padded with empty slots to ``pairs`` rounded up to 64, but not past
+    """``nbr`` padded with empty slots to ``quantize(pairs)``, but not past
     jax-md's limit of N (N - 1) / 2 pairs; cell list ``cells``."""
     cap = min(quantize(max(pairs, 1)), n_total * (n_total - 1) // 2)
     pad = jnp.full((2, cap - nbr.idx.shape[1]), n_total, nbr.idx.dtype)
