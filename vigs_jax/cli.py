@@ -1,4 +1,4 @@
-"""Command line: ``vigs run | pack | validate | info | summary``.
+"""Command line: ``vigs run | pack | validate | info | summary | analyze``.
 
 Precision is chosen here, once, from the config before any array is made.
 """
@@ -121,6 +121,37 @@ def cmd_summary(args) -> int:
     return 0
 
 
+def cmd_analyze(args) -> int:
+    import json
+    import os
+
+    from .analysis import figures
+    from .analysis.report import analyze_run, key_scalars
+
+    files = [args.file] + ([args.compare] if args.compare else [])
+    for fpath in files:
+        if not os.path.exists(fpath):
+            raise SystemExit(f"vigs: {fpath}: no such run file")
+    say = (lambda m: None) if args.quiet else (lambda m: print(f"vigs: {m}", file=sys.stderr))  # noqa: E731
+    results = []
+    for fpath in files:
+        say(f"analysing {fpath}")
+        results.append(analyze_run(fpath, t_from=args.t_from, field_cycles=args.field_cycles,
+                                   voronoi_spacing_d=1.0 / args.voronoi_cells, c_crit=args.c_crit))
+    os.makedirs(args.out, exist_ok=True)
+    paths = figures.write_all(results, args.out)
+    summary = {os.path.basename(r["path"]): key_scalars(r) for r in results}
+    out_json = os.path.join(args.out, "summary.json")
+    tmp = out_json + ".tmp"
+    with open(tmp, "w") as fh:
+        json.dump(summary, fh, indent=1, default=float)
+    os.replace(tmp, out_json)
+    say(f"{len(paths)} figures and {out_json}")
+    if not args.quiet:
+        print(json.dumps(summary, indent=1, default=float))
+    return 0
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="vigs", description="Vibration-driven granular beds in JAX.")
     sub = ap.add_subparsers(dest="cmd")
@@ -151,6 +182,16 @@ def main(argv=None) -> int:
     m.add_argument("--from", dest="t_from", type=float, help="start of the window [s] (default: last second)")
     m.add_argument("--histogram", action="store_true", help="include the height histogram")
     m.set_defaults(fn=cmd_summary)
+    a = sub.add_parser("analyze", help="the paper's analyses and figures (Figs. 4-17) and a JSON of key scalars")
+    a.add_argument("file")
+    a.add_argument("--compare", metavar="OTHER.h5", help="a second run drawn on the same figures")
+    a.add_argument("--out", default="analysis", help="output folder (default ./analysis)")
+    a.add_argument("--from", dest="t_from", type=float, help="start of the window [s] (default: last 200 cycles)")
+    a.add_argument("--field-cycles", type=int, default=40, help="cycles of VWGI fields (default 40)")
+    a.add_argument("--voronoi-cells", type=float, default=6.0, help="Voronoi lattice cells per d (default 6)")
+    a.add_argument("--c-crit", type=float, default=0.2, help="critical volume fraction of the bed mask")
+    a.add_argument("-q", "--quiet", action="store_true")
+    a.set_defaults(fn=cmd_analyze)
     args = ap.parse_args(argv)
     if not getattr(args, "fn", None):
         ap.print_help()

@@ -94,7 +94,7 @@ def angular_velocity(xs, ys, ux, uy, centre, mask):
     ok = mask & (lam > 0) & np.isfinite(ux) & np.isfinite(uy)
     if not ok.any():
         return float("nan")
-    return float(np.mean((cross / lam**2)[ok]))
+    return float(np.mean(cross[ok] / lam[ok] ** 2))
 
 
 def momentum_transfer(u, c, rho_p: float, mask=None):

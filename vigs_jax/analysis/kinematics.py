@@ -78,7 +78,8 @@ def phase_folded(t, counts, frequency: float, n_bins: int):
     per interval, folded onto one cycle.
     """
     ph = cycle_phase(np.asarray(t), frequency)
-    k = np.minimum((ph * n_bins).astype(int), n_bins - 1)
+    # samples on a bin edge (t f = k / n_bins in exact arithmetic) go to the bin they start
+    k = np.minimum(np.floor(ph * n_bins + 1e-9).astype(int), n_bins - 1)
     c = np.asarray(counts, float).reshape(len(ph), -1)
     sums = np.zeros((n_bins, c.shape[1]))
     np.add.at(sums, k, c)

@@ -1,0 +1,187 @@
+"""The paper's figures from :func:`vigs_jax.analysis.report.analyze_run` results (matplotlib, PNG).
+
+Every function takes a list of results (one run, or a dry and an immersed run
+with ``vigs analyze --compare``) and draws them on the same axes, labelled by
+file name. :func:`write_all` writes every figure into a folder.
+"""
+from __future__ import annotations
+
+import os
+
+import numpy as np
+
+
+def _plt():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _label(res):
+    return os.path.splitext(os.path.basename(res["path"]))[0]
+
+
+def fig04_wt(results, ax):
+    for r in results:
+        if r["wt_in_bed"].size:
+            h, e = np.histogram(r["wt_in_bed"], bins=np.arange(0, 1.0 + 1e-9, 0.01), density=True)
+            ax.plot(0.5 * (e[1:] + e[:-1]), h, label=_label(r))
+    ax.axvline(0.2, color="k", ls=":", lw=0.8)
+    ax.set(xlabel="|1 - W_t|", ylabel="PDF", title="Fig. 4: cumulative VWGI weight (bed points)")
+
+
+def fig05_etk(results, axes):
+    for r in results:
+        axes[0].plot(r["series_t"], r["etk"], lw=0.5, label=_label(r))
+        f, a = r["spectrum"]
+        axes[1].plot(f, a, lw=0.8, label=_label(r))
+        if r["cycle_means"].size > 1:
+            axes[2].hist(r["cycle_means"], bins=20, density=True, histtype="step", label=_label(r))
+    axes[0].set(xlabel="t [s]", ylabel="E_TK / m a^2 f^2", title="Fig. 5a")
+    axes[1].set(xlabel="f [Hz]", ylabel="normalised amplitude", xlim=(0, 200), title="Fig. 5b")
+    axes[2].set(xlabel="cycle-mean E_TK / m a^2 f^2", ylabel="PDF", title="Fig. 5c")
+
+
+def _pdf_lines(ax, pdfs, label, styles=("-", "--", ":", "-.", (0, (1, 3)))):
+    for (key, (c, dens, *_)), ls in zip(pdfs.items(), styles):
+        ax.plot(c, dens, ls=ls, label=f"{label} {key:g} T")
+
+
+def fig06_phase(results, axes):
+    for r in results:
+        _pdf_lines(axes[0], r["phase_pdf_ek"], _label(r))
+        _pdf_lines(axes[1], r["phase_pdf_c"], _label(r))
+    axes[0].set(xlabel="E_K / m a^2 f^2", ylabel="PDF", yscale="log", title="Fig. 6: E_K at cycle phases")
+    axes[1].set(xlabel="C", ylabel="PDF", title="Fig. 6: C at cycle phases")
+
+
+def fig07_height(results, axes):
+    for r in results:
+        for lo, hi, c, dens, _ in r["height_pdf_ek"]:
+            axes[0].plot(c, dens, label=f"{_label(r)} H_y in ({lo:g}, {hi:g}] d")
+        for lo, hi, c, dens, _ in r["height_pdf_c"]:
+            axes[1].plot(c, dens, label=f"{_label(r)} ({lo:g}, {hi:g}] d")
+    axes[0].set(xlabel="E_K / m a^2 f^2", ylabel="PDF", yscale="log", title="Fig. 7: by height")
+    axes[1].set(xlabel="C", ylabel="PDF", title="Fig. 7: by height")
+
+
+def fig08_collisions(results, axes):
+    for r in results:
+        cols = r["collision_columns"] or [f"col{k}" for k in range(r["collisions"].shape[1])]
+        for k, ax in enumerate(axes):
+            if k < r["collisions"].shape[1]:
+                ax.plot(r["collision_phase"], r["collisions"][:, k], label=_label(r))
+                ax.set(title=f"Fig. 8: {cols[k]}", xlabel="t / T", ylabel="new contacts per interval")
+
+
+def fig09_axes(results, ax):
+    for r in results:
+        for k, name in enumerate("xyz"):
+            c, dens = r["axis_ek_pdf"][k]
+            ax.plot(c, dens, label=f"{_label(r)} E_{name}K")
+    ax.set(xlabel="E / m a^2 f^2", ylabel="PDF", yscale="log", title="Fig. 9a: per-axis E_K (H_y > 5 d)")
+
+
+def fig10_theta(results, axes):
+    for ax, r in zip(axes, results):
+        ax.imshow(r["alpha_xz_vs_theta"].T, origin="lower", aspect="auto", extent=(0, 2 * np.pi, 0, 2 * np.pi))
+        ax.set(xlabel="theta [rad]", ylabel="alpha_xz [rad]",
+               title=f"Fig. 10: {_label(r)} (corr {r['alpha_xz_theta_correlation']:.2f})")
+
+
+def fig11_radius(results, ax):
+    for r in results:
+        rc = 0.5 * (r["r_edges"][1:] + r["r_edges"][:-1]) / r["d"]
+        ax.plot(rc, r["mean_up_fraction_vs_r"], "o-", label=_label(r))
+    ax.set(xlabel="R_xz / d", ylabel="fraction moving up (alpha_y < pi/2)", title="Fig. 11: H_y > 5 d")
+
+
+def fig12_heterogeneity(results, ax):
+    for r in results:
+        c, dens = r["cube_std_pdf"]
+        ax.plot(c, dens, label=_label(r))
+    ax.set(xlabel="std of C in a 2 d cube", ylabel="PDF", title="Fig. 12c-d: local heterogeneity")
+
+
+def _plane(ax, plane, k, d, y_wall, title):
+    xs, ys, g = plane
+    im = ax.pcolormesh(xs / d, (ys - y_wall) / d, g[..., k].T, shading="nearest")
+    ax.quiver(xs / d, (ys - y_wall) / d, g[..., 0].T, g[..., 1].T, scale=None)
+    ax.set(aspect="equal", xlabel="X / d", ylabel="H_y / d", title=title)
+    return im
+
+
+def fig13_fields(results, axes):
+    for row, r in zip(axes, results):
+        for ax, name in zip(row, ("E_K", "C")):
+            k = r["field_names"].index(name)
+            im = _plane(ax, r["plane_z0"], k, r["d"], r["y_wall"], f"Fig. 13 {_label(r)}: {name}, Z = 0")
+            ax.figure.colorbar(im, ax=ax)
+
+
+def fig14_convection(results, axes):
+    for row, r in zip(axes, results):
+        xs, ys, _ = r["plane_z0"]
+        gy, gx = r["direction_gradients"]
+        for ax, g, name in zip(row, (gy, gx), ("|d alpha_y / dX|", "|d alpha_x / dY|")):
+            im = ax.pcolormesh(xs / r["d"], (ys - r["y_wall"]) / r["d"], g.T, shading="nearest")
+            for side, c in r["rolls"].items():
+                if c:
+                    ax.plot(c["X"] / r["d"], c["H_y_d"], "r+", ms=12)
+                    ax.annotate(f"A={c['A']:.2f}", (c["X"] / r["d"], c["H_y_d"]), color="r")
+            ax.set(aspect="equal", xlabel="X / d", ylabel="H_y / d", title=f"Fig. 14 {_label(r)}: {name}")
+            ax.figure.colorbar(im, ax=ax)
+
+
+def fig16_momentum(results, ax):
+    w = 0.35
+    for i, r in enumerate(results):
+        x = np.arange(3) + i * w
+        ax.bar(x, r["p_c"], w * 0.9, label=f"{_label(r)} p_c")
+        ax.bar(x, r["p_d"], w * 0.45, label=f"{_label(r)} p_d", alpha=0.7)
+    ax.set_xticks(np.arange(3) + 0.5 * w * (len(results) - 1), ["X", "Y", "Z"])
+    ax.set(ylabel="kg / (m^2 s)", title="Fig. 16: momentum transfer p_c and diffusion p_d")
+
+
+def fig17_power(results, ax):
+    for r in results:
+        for name, (c, dens) in r.get("power_pdf", {}).items():
+            ax.plot(c, dens, label=f"{_label(r)} Power_{name[0]}")
+    ax.set(xlabel="power [W]", ylabel="PDF", yscale="log", title="Fig. 17: fluid-force power")
+
+
+def write_all(results, out_dir: str) -> list[str]:
+    """Draw every figure into ``out_dir``; returns the file paths."""
+    plt = _plt()
+    os.makedirs(out_dir, exist_ok=True)
+    n = len(results)
+    # (name, rows, cols, what the function takes: one axes, a row of them, or the grid)
+    specs = [
+        ("fig04_wt", 1, 1, "one", fig04_wt), ("fig05_etk", 1, 3, "row", fig05_etk),
+        ("fig06_phase", 1, 2, "row", fig06_phase), ("fig07_height", 1, 2, "row", fig07_height),
+        ("fig08_collisions", 1, 3, "row", fig08_collisions), ("fig09_axis_ek", 1, 1, "one", fig09_axes),
+        ("fig10_theta", 1, n, "row", fig10_theta), ("fig11_radius", 1, 1, "one", fig11_radius),
+        ("fig12_heterogeneity", 1, 1, "one", fig12_heterogeneity), ("fig13_fields", n, 2, "grid", fig13_fields),
+        ("fig14_convection", n, 2, "grid", fig14_convection), ("fig16_momentum", 1, 1, "one", fig16_momentum),
+    ]
+    if any("power_pdf" in r for r in results):
+        specs.append(("fig17_power", 1, 1, "one", fig17_power))
+    paths = []
+    for name, rows, cols, kind, fn in specs:
+        fig, axes = plt.subplots(rows, cols, figsize=(5 * cols, 4 * rows), squeeze=False)
+        fn(results, {"one": axes[0, 0], "row": axes[0], "grid": axes}[kind])
+        for ax in axes.ravel():
+            if ax.get_legend_handles_labels()[0]:
+                ax.legend(fontsize=6)
+        fig.tight_layout()
+        path = os.path.join(out_dir, name + ".png")
+        fig.savefig(path, dpi=110)
+        plt.close(fig)
+        paths.append(path)
+    return paths
+
+
+__all__ = ["write_all"]
