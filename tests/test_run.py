@@ -130,3 +130,35 @@ def test_cli_run_and_validate(tmp_path):
     r = subprocess.run([sys.executable, "-m", "vigs_jax.cli", "validate", str(bad)],
                        capture_output=True, text=True, timeout=120)
     assert r.returncode == 2 and "material.restitution" in r.stderr and "1.5" in r.stderr
+
+
+def test_cli_analyze_writes_figures_and_key_scalars(settled, tmp_path):
+    import json
+
+    from vigs_jax.analysis import series
+    from vigs_jax.cli import main
+
+    cfg, path, res = settled
+    out = tmp_path / "an"
+    assert main(["analyze", str(path), "--compare", str(path), "--out", str(out), "--field-cycles", "1",
+                 "--voronoi-cells", "4", "-q"]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    s = summary[path.name]
+    for key in ("etk_norm_cycle_mean", "etk_norm_cycle_std", "spectral_peak_hz", "convection", "p_c", "p_d",
+                "one_minus_wt_quantiles"):
+        assert key in s
+    with h5py.File(path, "r") as f:
+        ts, ke = f["series/time"][()], f["series/kinetic_energy"][()]
+        mass = float(f["static/radius"].attrs["mass"])
+    norm = mass * 0.004**2 * 50.0**2
+    _, means = series.cycle_means(ts, ke / norm, 50.0, s["window_s"][0])
+    assert s["etk_norm_cycle_mean"] == pytest.approx(means.mean(), rel=1e-12)
+    pngs = sorted(p.name for p in out.glob("*.png"))
+    assert len(pngs) == 12 and "fig14_convection.png" in pngs  # dry: no Fig. 17
+
+
+def test_cli_analyze_missing_file(tmp_path):
+    from vigs_jax.cli import main
+
+    with pytest.raises(SystemExit, match="no such run file"):
+        main(["analyze", str(tmp_path / "missing.h5"), "--out", str(tmp_path)])

@@ -109,6 +109,8 @@ def momentum_transfer(u, c, rho_p: float, mask=None):
     pci = np.abs(mean)  # |sum_k q| / K
     pdi = np.abs(q - mean[None]).mean(axis=0)
     m = np.ones(q.shape[1], bool) if mask is None else np.asarray(mask)
+    if not m.any():  # no mesh point inside the bed: undefined, not an error
+        return np.full(3, np.nan), np.full(3, np.nan), pci, pdi
     return pci[m].mean(axis=0), pdi[m].mean(axis=0), pci, pdi
 
 

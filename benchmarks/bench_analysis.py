@@ -1,0 +1,94 @@
+"""Cost of the analysis kernels on a paper-bed snapshot (800 free + 208 layer spheres, float32).
+
+  * container-bounded Voronoi volumes (lattice + jump flooding) per snapshot at
+    lattice spacings d/4, d/6, d/8, single and vmapped in batches of 8;
+  * VWGI of one snapshot: 6 925 mesh points (0.8 d), 11 candidate h, 5 fields,
+    and its parts (pair list, weights and W_t, selection and sums).
+
+    python benchmarks/bench_analysis.py RUN.h5 [--snapshot K] [--json out.json]
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import time
+from functools import partial
+
+
+def _time(fn, *args, repeats=5):
+    import jax
+
+    jax.block_until_ready(fn(*args))
+    best = float("inf")
+    for _ in range(repeats):
+        t = time.perf_counter()
+        jax.block_until_ready(fn(*args))
+        best = min(best, time.perf_counter() - t)
+    return best
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("run")
+    ap.add_argument("--snapshot", type=int, default=-1)
+    ap.add_argument("--json", default=None)
+    args = ap.parse_args()
+
+    import vigs_jax  # noqa: F401  (XLA flags)
+    import h5py
+    import jax
+    import jax.numpy as jnp
+    import numpy as np
+    import yaml
+
+    from vigs_jax.analysis import voronoi, vwgi
+
+    with h5py.File(args.run, "r") as f:
+        raw = yaml.safe_load(f.attrs["config"])
+        k = args.snapshot
+        pos, vel = f["particles/position"][k], f["particles/velocity"][k]
+        gen = np.concatenate([pos, f["static/wall_sites"][()] + np.array([0, f["particles/wall_y"][k], 0])])
+        batch_pos = f["particles/position"][-8:]
+    sc = raw["scene"]
+    d, R, H = sc["particles"]["diameter"], sc["container"]["radius"], sc["container"]["height"]
+    rows = {}
+    g32 = jnp.asarray(gen, jnp.float32)
+    for n in (4, 6, 8):
+        lat = voronoi.make_lattice(R, 0.0, H, d / n, d)
+        one = jax.jit(partial(voronoi.voronoi_volumes, lat))
+        many = jax.jit(jax.vmap(partial(voronoi.voronoi_volumes, lat)))
+        gb = jnp.asarray(np.concatenate([batch_pos, np.repeat(gen[None, 800:], 8, 0)], 1), jnp.float32)
+        rows[f"voronoi_d{n}_ms"] = 1e3 * _time(one, g32)
+        rows[f"voronoi_d{n}_batch8_ms_per_snapshot"] = 1e3 * _time(many, gb) / 8
+        print(f"voronoi d/{n} lattice {lat.shape}: {rows[f'voronoi_d{n}_ms']:.1f} ms, "
+              f"batched {rows[f'voronoi_d{n}_batch8_ms_per_snapshot']:.1f} ms/snapshot", flush=True)
+    lat = voronoi.make_lattice(R, 0.0, H, d / 6, d)
+    vol = jax.jit(partial(voronoi.voronoi_volumes, lat))(g32)[:800]
+    mesh = jnp.asarray(vwgi.cylinder_mesh(R, 0.0, H, 0.8 * d), jnp.float32)
+    hs = vwgi.h_candidates(d)
+    x = jnp.asarray(pos, jnp.float32)
+    vals = jnp.asarray(np.concatenate([vel, np.ones((800, 2))], 1), jnp.float32)
+    cap = int(1.2 * int(vwgi.pair_list(mesh, x, float(hs.max()), 1).count))
+    rows["mesh_points"], rows["pairs"] = int(mesh.shape[0]), cap
+    rows["vwgi_ms"] = 1e3 * _time(jax.jit(lambda x, v, y: vwgi.interpolate(mesh, x, v, y, hs, cap)), x, vol, vals)
+    rows["vwgi_pair_list_ms"] = 1e3 * _time(jax.jit(lambda x: vwgi.pair_list(mesh, x, float(hs.max()), cap)), x)
+    pairs = vwgi.pair_list(mesh, x, float(hs.max()), cap)
+
+    def wt(v):
+        w = vwgi.weights(pairs, v, hs)
+        return jax.ops.segment_sum(w, pairs.point, num_segments=mesh.shape[0] + 1)
+
+    rows["vwgi_weights_and_wt_ms"] = 1e3 * _time(jax.jit(wt), vol)
+    print(json.dumps(rows, indent=1), flush=True)
+    if args.json:
+        meta = {"machine": platform.processor() or platform.machine(), "cpus": os.cpu_count(),
+                "affinity": len(os.sched_getaffinity(0)), "jax": jax.__version__, "run": args.run,
+                "snapshot": args.snapshot}
+        with open(args.json, "w") as fh:
+            json.dump({"meta": meta, "rows": rows}, fh, indent=1)
+
+
+if __name__ == "__main__":
+    main()

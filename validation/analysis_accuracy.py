@@ -1,0 +1,88 @@
+"""Accuracy of the analysis kernels on real paper-bed snapshots -> docs/analysis_accuracy.json.
+
+  * Voronoi: the lattice estimator's per-cell error against voro++ clipped to the
+    cylinder (free spheres), for lattice spacings d/3 ... d/8, with and without
+    splitting the cells cut by a bisector, and its time per snapshot;
+  * VWGI: the jitted pair-list version against the brute-force O(N M H) one, and
+    the distribution of |1 - W_t| at the mesh points inside the bed.
+
+    python validation/analysis_accuracy.py RUN.h5 [RUN2.h5 ...] [--snapshots 400 1000 1500]
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from functools import partial
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("runs", nargs="+")
+    ap.add_argument("--snapshots", type=int, nargs="+", default=[400, 1000, -1])
+    ap.add_argument("--json", default="docs/analysis_accuracy.json")
+    args = ap.parse_args()
+
+    import vigs_jax  # noqa: F401
+    import h5py
+    import jax
+    import jax.numpy as jnp
+    import numpy as np
+    import yaml
+
+    from vigs_jax.analysis import voronoi, vwgi
+
+    out = {"voronoi": [], "vwgi": []}
+    for run in args.runs:
+        with h5py.File(run, "r") as f:
+            raw = yaml.safe_load(f.attrs["config"])
+            sites = f["static/wall_sites"][()]
+            snaps = [(k, f["particles/position"][k], f["particles/velocity"][k], f["particles/wall_y"][k])
+                     for k in args.snapshots if abs(k) < f["particles/time"].shape[0]]
+        sc = raw["scene"]
+        d, R, H = sc["particles"]["diameter"], sc["container"]["radius"], sc["container"]["height"]
+        n = sc["particles"]["count"]
+        for k, pos, vel, wy in snaps:
+            gen = np.concatenate([pos, sites + np.array([0, wy, 0])])
+            ex = voronoi.exact_voronoi_volumes(gen, R, 0.0, H)
+            for cells in (3, 4, 6, 8):
+                lat = voronoi.make_lattice(R, 0.0, H, d / cells, d)
+                for split in (False, True):
+                    fn = jax.jit(partial(voronoi.voronoi_volumes, lat, split=split))
+                    g32 = jnp.asarray(gen, jnp.float32)
+                    v = np.asarray(fn(g32))
+                    t0 = time.perf_counter()
+                    jax.block_until_ready(fn(g32))
+                    dt = time.perf_counter() - t0
+                    rel = np.abs(v[:n] - ex[:n]) / ex[:n]
+                    row = {"run": run, "snapshot": k, "cells_per_d": cells, "split": split,
+                           "mean": float(rel.mean()), "p95": float(np.percentile(rel, 95)),
+                           "p99": float(np.percentile(rel, 99)), "max": float(rel.max()), "ms": 1e3 * dt}
+                    out["voronoi"].append(row)
+                    print(json.dumps(row), flush=True)
+            # VWGI on this snapshot with the exact volumes
+            mesh = vwgi.cylinder_mesh(R, 0.0, H, 0.8 * d)
+            hs = vwgi.h_candidates(d)
+            c = (np.pi / 6) * d**3 / ex[:n]
+            vals = np.concatenate([vel, c[:, None]], 1)
+            cap = int(1.2 * int(vwgi.pair_list(jnp.asarray(mesh), jnp.asarray(pos), float(hs.max()), 1).count))
+            res = vwgi.interpolate(jnp.asarray(mesh), jnp.asarray(pos, jnp.float32), jnp.asarray(ex[:n], jnp.float32),
+                                   jnp.asarray(vals, jnp.float32), hs, cap)
+            fb, wtb, hb = vwgi.interpolate_bruteforce(mesh, pos, ex[:n], vals, hs)
+            bed = fb[:, 3] >= 0.2
+            wt = np.abs(1 - np.asarray(res.wt))[bed]
+            row = {"run": run, "snapshot": k, "mesh_points": len(mesh), "bed_points": int(bed.sum()),
+                   "max_rel_diff_vs_bruteforce": float(np.max(np.abs(np.asarray(res.values) - fb)) / np.abs(fb).max()),
+                   "same_h_fraction": float(np.mean(np.isclose(np.asarray(res.h), hb))),
+                   "one_minus_wt_p50": float(np.median(wt)), "p90": float(np.percentile(wt, 90)),
+                   "p99": float(np.percentile(wt, 99)), "fraction_below_0.2": float(np.mean(wt < 0.2)),
+                   "h_chosen_histogram_d": np.bincount(np.round(np.asarray(res.h)[bed] / d * 2).astype(int) - 2,
+                                                       minlength=11).tolist()}
+            out["vwgi"].append(row)
+            print(json.dumps(row), flush=True)
+    with open(args.json, "w") as fh:
+        json.dump(out, fh, indent=1)
+
+
+if __name__ == "__main__":
+    main()
