@@ -1,0 +1,25 @@
+"""notebooks/paper_figures.ipynb runs end to end on a tiny configuration (as in Colab, minus the size)."""
+import os
+import shutil
+from pathlib import Path
+
+import pytest
+
+NB = Path(__file__).resolve().parent.parent / "notebooks" / "paper_figures.ipynb"
+
+
+def test_paper_figures_notebook_executes(tmp_path, monkeypatch):
+    nbformat = pytest.importorskip("nbformat")
+    nbclient = pytest.importorskip("nbclient")
+    work = tmp_path / "notebooks"
+    work.mkdir()
+    shutil.copy(NB, work / NB.name)
+    monkeypatch.setenv("VIGS_NOTEBOOK_TINY", "1")
+    monkeypatch.setenv("JAX_ENABLE_X64", "0")
+    nb = nbformat.read(work / NB.name, as_version=4)
+    nbclient.NotebookClient(nb, timeout=900, kernel_name="python3",
+                            resources={"metadata": {"path": str(work)}}).execute()
+    figs = sorted(p.name for p in (work / "nb_figures").glob("*.png"))
+    assert "fig17_power.png" in figs and "fig05_etk.png" in figs and len(figs) == 13
+    outputs = [o for c in nb.cells if c.cell_type == "code" for o in c.get("outputs", [])]
+    assert not [o for o in outputs if o.get("output_type") == "error"]
