@@ -88,3 +88,19 @@ def test_volume_fraction_of_a_dense_cell():
 def test_lattice_spacing_is_validated():
     with pytest.raises(ValueError, match=r"spacing = 0.006 m is out of range: must be in \(0, d/2 = 0.005\]"):
         vo.make_lattice(R, 0.0, H, 0.006, D)
+
+
+def test_overlapping_layer_seeds_are_not_lost(bed):
+    # a ring of fixed spheres 0.43 d apart (as the paper layer's rim ring against its
+    # hexagonal spheres): several share a coarse lattice cell of d/2
+    pts, _ = bed
+    th = np.arange(0, 2 * math.pi, 0.43 * D / (R - D))
+    ring = np.stack([(R - D) * np.cos(th), np.full_like(th, 0.3 * D), (R - D) * np.sin(th)], 1)
+    free = pts[pts[:, 1] > 1.2 * D]
+    gen = np.concatenate([free, ring])
+    ex = vo.exact_voronoi_volumes(gen, R, 0.0, H)
+    lat = vo.make_lattice(R, 0.0, H, D / 4, D)
+    v = np.asarray(vo.voronoi_volumes(lat, jnp.asarray(gen)))
+    assert np.all(v > 0)  # every seed owns lattice cells
+    rel = np.abs(v[: len(free)] - ex[: len(free)]) / ex[: len(free)]
+    assert rel.max() < 0.03, rel.max()

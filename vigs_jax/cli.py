@@ -189,7 +189,8 @@ def main(argv=None) -> int:
     a.add_argument("--from", dest="t_from", type=float, help="start of the window [s] (default: last 200 cycles)")
     a.add_argument("--field-cycles", type=int, default=40, help="cycles of VWGI fields (default 40)")
     a.add_argument("--voronoi-cells", type=float, default=6.0, help="Voronoi lattice cells per d (default 6)")
-    a.add_argument("--c-crit", type=float, default=0.2, help="critical volume fraction of the bed mask")
+    a.add_argument("--c-crit", type=float, default=0.1,
+                   help="critical time-averaged volume fraction (VWGI, Eq. 14) of the bed mask (default 0.1)")
     a.add_argument("-q", "--quiet", action="store_true")
     a.set_defaults(fn=cmd_analyze)
     args = ap.parse_args(argv)

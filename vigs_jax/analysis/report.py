@@ -48,7 +48,7 @@ def _read(path):
 
 
 def analyze_run(path, t_from: float | None = None, field_cycles: int = 40, voronoi_spacing_d: float = 1 / 6,
-                mesh_spacing_d: float = 0.8, c_crit: float = 0.2, batch: int = 8, progress=None) -> dict:
+                mesh_spacing_d: float = 0.8, c_crit: float = 0.1, batch: int = 8, progress=None) -> dict:
     """Every analysis of the paper on run file ``path``; returns a dict of numpy arrays.
 
     t_from: start of the statistics window [s] (default: the last 200 cycles, but
@@ -158,7 +158,8 @@ def analyze_run(path, t_from: float | None = None, field_cycles: int = 40, voron
     out["cube_std_pdf"] = kinematics.pdf(cstd[ok], np.arange(0, 0.3 + 1e-9, 0.01))
 
     # ---- VWGI fields over the last field_cycles cycles (Figs. 4, 13, 14, 16, 17) ------------
-    mesh = vwgi.cylinder_mesh(R, 0.0, height, mesh_spacing_d * d)
+    # the mesh starts at the layer's mean centre plane: below it is the vibrating wall, not the bed
+    mesh = vwgi.cylinder_mesh(R, y_wall, height, mesh_spacing_d * d)
     hs = vwgi.h_candidates(d)
     fi = np.flatnonzero(in_field)
     vals = [v_w[fi], ek[fi][..., None], c_w[fi][..., None]]

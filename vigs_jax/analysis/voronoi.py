@@ -10,24 +10,20 @@ other generator:
   n/2, n/4, ..., 1 over the 26 neighbours, then 2 and 1 again, "JFA+2"), and the volume
   of a generator is the segment sum of the lattice cells it owns, each weighted
   by the fraction of the cell inside the cylinder. The flooding runs on a
-  coarse lattice (spacing <= d/2) and each fine point then picks the nearest of
-  the owners of the 27 coarse points around it (no pass over the fine lattice).
-  Measured on a paper-bed snapshot: 0.25 % of the lattice points then get a
-  seed other than the nearest, all in thin far-field slivers (under the layer,
-  in the empty top), and the free spheres' volumes equal those of flooding the
-  fine lattice itself to 4 digits of the mean error. The lattice is built once per
+  coarse lattice (spacing <= d/2; seeds sharing a coarse cell are moved to a
+  free neighbour, :func:`_place_seeds`); each fine point then picks the nearest
+  of the owners of the 27 coarse points around it (:func:`_two_nearest`). The lattice is built once per
   scene (:func:`make_lattice`); the error against the exact cells versus ``s``
-  is in docs/analysis.md (validation/voronoi_accuracy.py).
+  is in docs/analysis.md (validation/analysis_accuracy.py).
 * :func:`exact_voronoi_volumes` -- the reference (host, numpy): voro++ (pyvoro)
   cells in the container's bounding box, and the cells that reach beyond the
-  side wall intersected with the cylinder, replaced by a circumscribed regular
-  polygon of equal area with 2048 sides (volume error ~1e-6 relative), by
+  side wall intersected with the cylinder, replaced by the regular polygon of
+  equal area with 2048 sides (volume error ~1e-6 relative), by
   half-space intersection (scipy/Qhull).
 
 Generators are the free spheres and, when the scene has a vibrating layer, the
 layer spheres at the snapshot's displacement, so the free spheres' cells end at
-the layer (as the container ends the top ones at the lid). Seeds must be at
-least ``s * sqrt(3)`` apart (checked by :func:`make_lattice`'s ``s <= d/2``).
+the layer (as the container ends the top ones at the lid).
 """
 from __future__ import annotations
 
@@ -141,6 +137,36 @@ def _best_of(owner_flat, shape, ijk, pts, points, offsets):
     return jax.lax.scan(body, init, offsets)[0][0]
 
 
+def _place_seeds(shape, idx, g):
+    """Owner array (prod(shape),) with every seed in its own cell ``idx`` (G, 3) or,
+    where two seeds share a cell, the loser in the first free neighbouring cell.
+
+    The layer's rim spheres overlap the hexagonal ones (0.43 d apart in the paper's
+    layer), so at a coarse spacing of d/2 some share a cell; a seed missing from
+    the lattice would hand its whole cell to its neighbours (measured: +3.8 % on
+    a free sphere touching the layer). JFA uses the seeds' true coordinates, so a
+    seed one cell off its own is still found.
+    """
+    size = int(np.prod(shape))
+    dims = jnp.asarray(shape, jnp.int32)
+    ids = jnp.arange(g, dtype=jnp.int32)
+    flat = lambda q: (q[:, 0] * shape[1] + q[:, 1]) * shape[2] + q[:, 2]  # noqa: E731
+    owner = jnp.full((size + 1,), -1, jnp.int32).at[flat(idx)].set(ids)  # slot ``size``: discard
+    placed = owner[flat(idx)] == ids
+
+    def body(carry, off):
+        owner, placed = carry
+        q = idx + off
+        ok = jnp.all((q >= 0) & (q < dims), axis=1)
+        fq = jnp.where(ok, flat(q), size)
+        want = ok & ~placed & (owner[fq] < 0)
+        owner = owner.at[jnp.where(want, fq, size)].set(ids)
+        return (owner, placed | (want & (owner[fq] == ids))), None
+
+    owner, placed = jax.lax.scan(body, (owner, placed), jnp.asarray(_OFFSETS))[0]
+    return owner[:size]
+
+
 def jump_flood(shape, origin, spacing: float, points):
     """Nearest of ``points`` (G, 3) for each point of a lattice, by jump flooding
     (:func:`jfa_steps`); ids (prod(shape),) int32, C order. Needs spacing < (smallest seed
@@ -149,8 +175,7 @@ def jump_flood(shape, origin, spacing: float, points):
     pts = jnp.asarray(origin, points.dtype) + (ijk.astype(points.dtype) + 0.5) * spacing
     idx = jnp.floor((points - jnp.asarray(origin, points.dtype)) / spacing).astype(jnp.int32)
     idx = jnp.clip(idx, 0, jnp.asarray(shape, jnp.int32) - 1)
-    seed_flat = (idx[:, 0] * shape[1] + idx[:, 1]) * shape[2] + idx[:, 2]
-    owner = jnp.full((ijk.shape[0],), -1, jnp.int32).at[seed_flat].set(jnp.arange(points.shape[0], dtype=jnp.int32))
+    owner = _place_seeds(shape, idx, points.shape[0])
     offs = jnp.asarray(_OFFSETS)
     steps = jnp.asarray(jfa_steps(shape), jnp.int32)
     owner = jax.lax.fori_loop(0, steps.shape[0],
@@ -190,11 +215,14 @@ def _two_nearest(lat: Lattice, points):
     coarse = jump_flood(cshape, lat.origin, lat.spacing * r, points)
     ijk = _indices(lat.shape)
     pts = jnp.asarray(lat.origin, points.dtype) + (ijk.astype(points.dtype) + 0.5) * lat.spacing
-    # the owners of the 27 coarse points around each fine point's coarse point
-    # (for r = 1 a last step-1 pass that also finds the second-nearest seed).
-    # Only the 8 coarse points bracketing the fine point were tried too: 0.3-0.6 %
-    # of the points then get a wrong owner (d/4, d/6), against none with 27.
-    return _best_two(coarse, cshape, ijk // r, pts, points, jnp.asarray(_OFFSETS))
+    offs = jnp.asarray(_OFFSETS)
+    if r == 1:  # a last step-1 pass that also finds the second-nearest seed
+        return _best_two(coarse, cshape, ijk, pts, points, offs)
+    # the two nearest of the owners of the 27 coarse points around each fine
+    # point's coarse point (measured against brute force on paper-bed snapshots:
+    # 1 lattice point in 3e5 differs; an extra step-1 pass on the fine lattice
+    # changed the largest per-cell error from 1.4 % to 1.3 % at twice the cost)
+    return _best_two(coarse, cshape, ijk // r, pts, points, offs)
 
 
 def nearest_generator(lat: Lattice, points):
