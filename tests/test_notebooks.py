@@ -20,6 +20,6 @@ def test_paper_figures_notebook_executes(tmp_path, monkeypatch):
     nbclient.NotebookClient(nb, timeout=900, kernel_name="python3",
                             resources={"metadata": {"path": str(work)}}).execute()
     figs = sorted(p.name for p in (work / "nb_figures").glob("*.png"))
-    assert "fig17_power.png" in figs and "fig05_etk.png" in figs and len(figs) == 13
+    assert "fig17_fields.png" in figs and "fig05_etk.png" in figs and len(figs) == 15
     outputs = [o for c in nb.cells if c.cell_type == "code" for o in c.get("outputs", [])]
     assert not [o for o in outputs if o.get("output_type") == "error"]

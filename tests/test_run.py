@@ -154,7 +154,7 @@ def test_cli_analyze_writes_figures_and_key_scalars(settled, tmp_path):
     _, means = series.cycle_means(ts, ke / norm, 50.0, s["window_s"][0])
     assert s["etk_norm_cycle_mean"] == pytest.approx(means.mean(), rel=1e-12)
     pngs = sorted(p.name for p in out.glob("*.png"))
-    assert len(pngs) == 12 and "fig14_convection.png" in pngs  # dry: no Fig. 17
+    assert len(pngs) == 13 and "fig14_convection.png" in pngs  # dry: no Fig. 17
 
 
 def test_cli_analyze_missing_file(tmp_path):

@@ -21,6 +21,7 @@ def main():
     ap.add_argument("runs", nargs="+")
     ap.add_argument("--snapshots", type=int, nargs="+", default=[400, 1000, -1])
     ap.add_argument("--json", default="docs/analysis_accuracy.json")
+    ap.add_argument("--vwgi-only", action="store_true", help="skip the Voronoi table")
     args = ap.parse_args()
 
     import vigs_jax  # noqa: F401
@@ -45,7 +46,7 @@ def main():
         for k, pos, vel, wy in snaps:
             gen = np.concatenate([pos, sites + np.array([0, wy, 0])])
             ex = voronoi.exact_voronoi_volumes(gen, R, 0.0, H)
-            for cells in (3, 4, 6, 8):
+            for cells in (() if args.vwgi_only else (3, 4, 6, 8)):
                 lat = voronoi.make_lattice(R, 0.0, H, d / cells, d)
                 for split in (False, True):
                     fn = jax.jit(partial(voronoi.voronoi_volumes, lat, split=split))
@@ -78,6 +79,30 @@ def main():
                    "p99": float(np.percentile(wt, 99)), "fraction_below_0.2": float(np.mean(wt < 0.2)),
                    "h_chosen_histogram_d": np.bincount(np.round(np.asarray(res.h)[bed] / d * 2).astype(int) - 2,
                                                        minlength=11).tolist()}
+            # baselines against a known field: y_j = a smooth field at the sphere centres,
+            # compared with the same field at the bed's mesh points
+            def truth(p):
+                return np.sin(p[:, 0] / (3 * d)) + (p[:, 1] / (10 * d)) ** 2 + 0.5 * np.cos(p[:, 2] / (4 * d))
+            yv = truth(pos)[:, None]
+            exact = truth(mesh)
+            m32 = jnp.asarray(mesh)
+            methods = {
+                "vwgi": np.asarray(vwgi.interpolate(m32, jnp.asarray(pos), jnp.asarray(ex[:n]), jnp.asarray(yv),
+                                                    hs, cap).values)[:, 0],
+                "vwgi_normalised": np.asarray(vwgi.interpolate(m32, jnp.asarray(pos), jnp.asarray(ex[:n]),
+                                                               jnp.asarray(yv), hs, cap, normalise=True).values)[:, 0],
+                "gaussian_h_d": np.asarray(vwgi.gaussian_interpolate(m32, jnp.asarray(pos), jnp.asarray(yv), d))[:, 0],
+                "gaussian_h_2d": np.asarray(vwgi.gaussian_interpolate(m32, jnp.asarray(pos), jnp.asarray(yv),
+                                                                      2 * d))[:, 0],
+                "cell_average": np.asarray(vwgi.cell_average(m32, jnp.asarray(pos), jnp.asarray(yv), 0.8 * d))[:, 0],
+            }
+            row["field_error_rms"] = {}
+            row["field_coverage"] = {}
+            for name, f in methods.items():
+                ok = bed & np.isfinite(f)
+                row["field_error_rms"][name] = float(np.sqrt(np.mean((f[ok] - exact[ok]) ** 2)))
+                row["field_coverage"][name] = float(ok.sum() / bed.sum())
+            row["field_rms"] = float(np.sqrt(np.mean(exact[bed] ** 2)))
             out["vwgi"].append(row)
             print(json.dumps(row), flush=True)
     with open(args.json, "w") as fh:

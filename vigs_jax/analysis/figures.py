@@ -116,10 +116,38 @@ def _plane(ax, plane, k, d, y_wall, title):
 
 def fig13_fields(results, axes):
     for row, r in zip(axes, results):
-        for ax, name in zip(row, ("E_K", "C")):
+        for ax, (name, plane, label) in zip(row, [(n, p, lab) for p, lab in (("plane_z0", "Z = 0"),
+                                                                            ("plane_x0", "X = 0"))
+                                                  for n in ("E_K", "C")]):
             k = r["field_names"].index(name)
-            im = _plane(ax, r["plane_z0"], k, r["d"], r["y_wall"], f"Fig. 13 {_label(r)}: {name}, Z = 0")
+            xs, ys, g = r[plane]
+            if plane == "plane_x0":  # horizontal axis Z, in-plane velocity (u_z, u_y)
+                g = g[..., [2, 1, 0] + list(range(3, g.shape[-1]))]
+            im = _plane(ax, (xs, ys, g), k, r["d"], r["y_wall"], f"Fig. 13 {_label(r)}: {name}, {label}")
             ax.figure.colorbar(im, ax=ax)
+
+
+def _scalar_plane(ax, r, values, title):
+    from .convection import plane_grid
+
+    xs, ys, g = plane_grid(r["mesh"], np.where(r["bed"], values, np.nan), axis=2)
+    im = ax.pcolormesh(xs / r["d"], (ys - r["y_wall"]) / r["d"], g.T, shading="nearest")
+    ax.set(aspect="equal", xlabel="X / d", ylabel="H_y / d", title=title)
+    ax.figure.colorbar(im, ax=ax)
+
+
+def fig16_fields(results, axes):
+    for row, r in zip(axes, results):
+        _scalar_plane(row[0], r, r["p_c_field"][:, 1], f"Fig. 16 {_label(r)}: p_yc, Z = 0")
+        _scalar_plane(row[1], r, r["p_d_field"][:, 1], f"Fig. 16 {_label(r)}: p_yd, Z = 0")
+
+
+def fig17_fields(results, axes):
+    wet = [r for r in results if "Power_t" in r["field_names"]]
+    for row, r in zip(axes, wet):
+        for ax, name in zip(row, ("Power_t", "Power_d", "Power_b")):
+            _scalar_plane(ax, r, r["mean_fields"][:, r["field_names"].index(name)],
+                          f"Fig. 17 {_label(r)}: {name} [W], Z = 0")
 
 
 def fig14_convection(results, axes):
@@ -164,11 +192,13 @@ def write_all(results, out_dir: str) -> list[str]:
         ("fig06_phase", 1, 2, "row", fig06_phase), ("fig07_height", 1, 2, "row", fig07_height),
         ("fig08_collisions", 1, 3, "row", fig08_collisions), ("fig09_axis_ek", 1, 1, "one", fig09_axes),
         ("fig10_theta", 1, n, "row", fig10_theta), ("fig11_radius", 1, 1, "one", fig11_radius),
-        ("fig12_heterogeneity", 1, 1, "one", fig12_heterogeneity), ("fig13_fields", n, 2, "grid", fig13_fields),
+        ("fig12_heterogeneity", 1, 1, "one", fig12_heterogeneity), ("fig13_fields", n, 4, "grid", fig13_fields),
         ("fig14_convection", n, 2, "grid", fig14_convection), ("fig16_momentum", 1, 1, "one", fig16_momentum),
+        ("fig16_fields", n, 2, "grid", fig16_fields),
     ]
-    if any("power_pdf" in r for r in results):
-        specs.append(("fig17_power", 1, 1, "one", fig17_power))
+    n_wet = sum("power_pdf" in r for r in results)
+    if n_wet:
+        specs += [("fig17_power", 1, 1, "one", fig17_power), ("fig17_fields", n_wet, 3, "grid", fig17_fields)]
     paths = []
     for name, rows, cols, kind, fn in specs:
         fig, axes = plt.subplots(rows, cols, figsize=(5 * cols, 4 * rows), squeeze=False)
