@@ -152,8 +152,48 @@ def test_polar_kinematics_and_phase_folding():
     centres, folded = kinematics.phase_folded(t, np.sin(2 * np.pi * 50 * t)[:, None], 50.0, 8)
     np.testing.assert_allclose(folded[:, 0], [np.mean(np.sin(2 * np.pi * (10 * b + np.arange(10)) / 80))
                                               for b in range(8)], atol=1e-9)
-    ph = kinematics.phase_pdfs(t, np.ones((len(t), 3)), 50.0, np.linspace(0, 2, 5))
-    assert set(ph) == set(kinematics.PAPER_PHASES) and all(n == 10 for _, _, n in ph.values())
+    centres, dens, n = kinematics.phase_pdfs(t, np.ones((len(t), 3)), 50.0, np.linspace(0, 2, 5))
+    np.testing.assert_array_equal(np.asarray(n), 10)  # each paper phase once per cycle
+    np.testing.assert_allclose(np.asarray(dens)[:, 2], 2.0)  # all mass in the bin [1, 1.5)
+
+
+def test_pdf_matches_numpy_histogram():
+    rng = np.random.default_rng(5)
+    v = rng.normal(size=(40, 30))
+    bins = np.linspace(-2, 2, 17)
+    inside = v[(v >= -2) & (v <= 2)]
+    ref, _ = np.histogram(inside, bins=bins, density=True)
+    np.testing.assert_allclose(np.asarray(kinematics.pdf(v, bins)[1]), ref, rtol=1e-12)
+    w = v > 0
+    ref_w, _ = np.histogram(v[w & (v <= 2)], bins=bins, density=True)
+    np.testing.assert_allclose(np.asarray(kinematics.pdf(v, bins, w)[1]), ref_w, rtol=1e-12)
+
+
+def test_statistics_jit_and_vmap_over_a_batch_of_runs():
+    rng = np.random.default_rng(6)
+    b, t, n = 2, 16, 20
+    x = rng.uniform(-0.05, 0.05, size=(b, t, n, 3))
+    v = rng.normal(size=(b, t, n, 3))
+    f = rng.normal(size=(b, t, n, 3))
+    times = np.arange(t) / 400.0
+    bins = np.linspace(0, 3, 13)
+
+    def stats(x, v, f):
+        ek = kinematics.kinetic_energy(v, 1.0)
+        th, r, ay, axz = kinematics.polar_kinematics(x, v)
+        return (kinematics.phase_pdfs(times, ek, 50.0, bins)[1],
+                kinematics.height_binned_pdfs(ek, x[..., 1] / 0.01, np.array([-5.0, 0.0, 5.0]), bins)[1],
+                kinematics.phase_folded(times, ek.sum(-1), 50.0, 8)[1],
+                kinematics.conditional_pdfs(r, ay, np.array([0, 0.02, 0.05]), np.linspace(0, np.pi, 7)),
+                kinematics.angle_correlation(axz, th),
+                kinematics.fluid_power(v, f, np.array([0.0, 1e-3, 0.0]))[0],
+                convection.momentum_transfer(v, jnp.ones(v.shape[:-1]), 2500.0)[0])
+
+    batched = jax.jit(jax.vmap(stats))(x, v, f)
+    for k in range(b):
+        single = stats(x[k], v[k], f[k])
+        for got, want in zip(batched, single):
+            np.testing.assert_allclose(np.asarray(got[k]), np.asarray(want), rtol=1e-10, atol=1e-14)
 
 
 def test_cube_statistics_against_a_loop():

@@ -102,16 +102,19 @@ def momentum_transfer(u, c, rho_p: float, mask=None):
 
     u: (K, M, 3) interpolated velocity at K snapshots and M mesh points [m/s];
     c: (K, M) interpolated volume fraction; mask: (M,) points inside the bed.
-    Returns (p_c (3,), p_d (3,), p_c^i (M, 3), p_d^i (M, 3)).
+    Returns (p_c (3,), p_d (3,), p_c^i (M, 3), p_d^i (M, 3)). jax.numpy: jits and
+    vmaps over a batch of runs.
     """
-    q = np.asarray(u) * np.asarray(c)[..., None] * rho_p  # (K, M, 3)
+    import jax.numpy as jnp
+
+    q = jnp.asarray(u) * jnp.asarray(c)[..., None] * rho_p  # (K, M, 3)
     mean = q.mean(axis=0)
-    pci = np.abs(mean)  # |sum_k q| / K
-    pdi = np.abs(q - mean[None]).mean(axis=0)
-    m = np.ones(q.shape[1], bool) if mask is None else np.asarray(mask)
-    if not m.any():  # no mesh point inside the bed: undefined, not an error
-        return np.full(3, np.nan), np.full(3, np.nan), pci, pdi
-    return pci[m].mean(axis=0), pdi[m].mean(axis=0), pci, pdi
+    pci = jnp.abs(mean)  # |sum_k q| / K
+    pdi = jnp.abs(q - mean[None]).mean(axis=0)
+    w = jnp.ones(q.shape[1], q.dtype) if mask is None else jnp.asarray(mask, q.dtype)
+    n = jnp.sum(w)  # no point inside the bed: NaN (undefined, not an error)
+    avg = lambda a: jnp.where(n > 0, jnp.sum(w[:, None] * a, axis=0) / jnp.where(n > 0, n, 1.0), jnp.nan)  # noqa: E731
+    return avg(pci), avg(pdi), pci, pdi
 
 
 __all__ = ["angular_velocity", "convection_centres", "direction_gradients", "momentum_transfer", "plane_grid"]

@@ -46,8 +46,12 @@ def fig05_etk(results, axes):
 
 
 def _pdf_lines(ax, pdfs, label, styles=("-", "--", ":", "-.", (0, (1, 3)))):
-    for (key, (c, dens, *_)), ls in zip(pdfs.items(), styles):
-        ax.plot(c, dens, ls=ls, label=f"{label} {key:g} T")
+    from .kinematics import PAPER_PHASES
+
+    c, dens, counts = pdfs
+    for key, row, n, ls in zip(PAPER_PHASES, np.asarray(dens), np.asarray(counts), styles):
+        if n > 0:
+            ax.plot(c, row, ls=ls, label=f"{label} {key:g} T")
 
 
 def fig06_phase(results, axes):
@@ -60,10 +64,12 @@ def fig06_phase(results, axes):
 
 def fig07_height(results, axes):
     for r in results:
-        for lo, hi, c, dens, _ in r["height_pdf_ek"]:
-            axes[0].plot(c, dens, label=f"{_label(r)} H_y in ({lo:g}, {hi:g}] d")
-        for lo, hi, c, dens, _ in r["height_pdf_c"]:
-            axes[1].plot(c, dens, label=f"{_label(r)} ({lo:g}, {hi:g}] d")
+        e = r["height_edges"]
+        for ax, key in ((axes[0], "height_pdf_ek"), (axes[1], "height_pdf_c")):
+            c, dens, counts = r[key]
+            for lo, hi, row, n in zip(e[:-1], e[1:], np.asarray(dens), np.asarray(counts)):
+                if n > 1:
+                    ax.plot(c, row, label=f"{_label(r)} H_y in ({lo:g}, {hi:g}] d")
     axes[0].set(xlabel="E_K / m a^2 f^2", ylabel="PDF", yscale="log", title="Fig. 7: by height")
     axes[1].set(xlabel="C", ylabel="PDF", title="Fig. 7: by height")
 

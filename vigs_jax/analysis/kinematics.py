@@ -1,5 +1,10 @@
 """Discrete-particle analyses of the paper's Sec. III A (Figs. 6-12), on snapshot arrays.
 
+Every function except :func:`cube_statistics` is written with jax.numpy on
+fixed-shape outputs (selections are weights, not boolean indexing), so it jits
+and vmaps over a batch of runs (tested); called with numpy arrays it returns jax
+arrays. Histogram bins are static (numpy) arguments.
+
 Conventions (all functions take plain arrays, numpy or jax):
   * snapshots: times t (T,) [s], positions x and velocities v (T, N, 3) [m, m/s];
     Y is up, the cylinder axis is x = z = 0.
@@ -11,6 +16,8 @@ PDFs are densities (integrate to 1 over the bins), as in the paper's figures.
 """
 from __future__ import annotations
 
+import jax
+import jax.numpy as jnp
 import numpy as np
 
 PAPER_PHASES = (0.0, 0.125, 0.5, 0.75, 0.875)  # 0T, T/8, T/2, 3T/4, 7T/8 (Figs. 6-7)
@@ -18,57 +25,69 @@ PAPER_PHASES = (0.0, 0.125, 0.5, 0.75, 0.875)  # 0T, T/8, T/2, 3T/4, 7T/8 (Figs.
 
 def kinetic_energy(v, mass: float):
     """E_K = 1/2 m |v|^2 [J], shape v.shape[:-1]."""
-    return 0.5 * mass * np.sum(np.asarray(v) ** 2, axis=-1)
+    return 0.5 * mass * jnp.sum(jnp.asarray(v) ** 2, axis=-1)
 
 
 def axis_kinetic_energy(v, mass: float):
     """(E_xK, E_yK, E_zK) = 1/2 m v_a^2 [J], shape v.shape (Fig. 9a)."""
-    return 0.5 * mass * np.asarray(v) ** 2
+    return 0.5 * mass * jnp.asarray(v) ** 2
 
 
 def cycle_phase(t, frequency: float):
     """Phase in [0, 1) of each time [s] within the vibration cycle."""
-    ph = np.mod(np.asarray(t) * frequency, 1.0)
-    return np.where(ph > 1.0 - 1e-9, 0.0, ph)
+    ph = jnp.mod(jnp.asarray(t) * frequency, 1.0)
+    return jnp.where(ph > 1.0 - 1e-9, 0.0, ph)
 
 
-def pdf(values, bins):
-    """(bin centres, density) of ``values`` (any shape) over ``bins`` (edges)."""
-    dens, edges = np.histogram(np.asarray(values).ravel(), bins=bins, density=True)
-    return 0.5 * (edges[1:] + edges[:-1]), dens
+def pdf(values, bins, weights=None):
+    """(bin centres, density) of ``values`` (any shape) over static ``bins`` (edges).
+
+    ``weights`` (same shape, e.g. a 0/1 selection) make it a weighted density; an
+    empty selection gives zeros. Values outside the bins are not counted.
+    """
+    bins = np.asarray(bins, float)
+    v = jnp.asarray(values).ravel()
+    w = jnp.ones_like(v) if weights is None else jnp.broadcast_to(jnp.asarray(weights, v.dtype), jnp.shape(values)).ravel()
+    k = jnp.searchsorted(jnp.asarray(bins, v.dtype), v, side="right") - 1
+    k = jnp.where(v == bins[-1], len(bins) - 2, k)  # the last edge is closed
+    ok = (k >= 0) & (k < len(bins) - 1)
+    counts = jax.ops.segment_sum(jnp.where(ok, w, 0.0), jnp.where(ok, k, 0), num_segments=len(bins) - 1)
+    total = jnp.sum(counts)
+    dens = counts / jnp.where(total > 0, total, 1.0) / jnp.asarray(np.diff(bins), v.dtype)
+    return 0.5 * (bins[1:] + bins[:-1]), dens
+
+
+def phase_weights(t, frequency: float, phases=PAPER_PHASES, tol: float = 1e-3):
+    """(P, T) 0/1 weights of the snapshots within ``tol`` cycles of each phase."""
+    ph = cycle_phase(t, frequency)
+    dist = jnp.abs(ph[None, :] - jnp.asarray(phases, ph.dtype)[:, None])
+    return (jnp.minimum(dist, 1.0 - dist) < tol).astype(ph.dtype)
 
 
 def phase_pdfs(t, values, frequency: float, bins, phases=PAPER_PHASES, tol: float = 1e-3):
-    """PDF of per-particle ``values`` (T, N) over the snapshots at each cycle phase.
+    """PDF of per-particle ``values`` (T, N) over the snapshots at each cycle phase (Fig. 6).
 
-    Returns {phase: (centres, density, n_snapshots)}; snapshots within ``tol`` of the
-    phase (in cycles) count. The paper's 400 Hz snapshots of a 50 Hz drive fall
-    exactly on the eighths of the cycle.
+    Returns (bin centres, densities (P, bins - 1), snapshots per phase (P,)); the
+    paper's 400 Hz snapshots of a 50 Hz drive fall exactly on the eighths of the cycle.
     """
-    ph = cycle_phase(t, frequency)
-    out = {}
-    for p in phases:
-        dist = np.abs(ph - p)
-        sel = np.minimum(dist, 1.0 - dist) < tol
-        if sel.any():
-            c, d = pdf(np.asarray(values)[sel], bins)
-            out[float(p)] = (c, d, int(sel.sum()))
-    return out
+    w = phase_weights(t, frequency, phases, tol)
+    values = jnp.asarray(values)
+    dens = jnp.stack([pdf(values, bins, jnp.broadcast_to(w[p][:, None], values.shape))[1]
+                      for p in range(len(phases))])
+    return 0.5 * (np.asarray(bins)[1:] + np.asarray(bins)[:-1]), dens, jnp.sum(w, axis=1)
 
 
 def height_binned_pdfs(values, heights, height_edges, bins):
-    """PDF of ``values`` within each height interval (h_k, h_k+1] (Fig. 7).
+    """PDF of ``values`` within each height interval [h_0, h_1], (h_1, h_2], ... (Fig. 7).
 
-    values, heights: same shape (e.g. (T, N)); returns [(lo, hi, centres, density, count)].
+    values, heights: same shape (e.g. (T, N)); returns (bin centres, densities
+    (len(height_edges) - 1, bins - 1), counts per interval).
     """
-    v, h = np.asarray(values).ravel(), np.asarray(heights).ravel()
-    out = []
-    for lo, hi in zip(height_edges[:-1], height_edges[1:]):
-        m = (h > lo) & (h <= hi) if lo > height_edges[0] else (h >= lo) & (h <= hi)
-        if m.sum() > 1:
-            c, d = pdf(v[m], bins)
-            out.append((float(lo), float(hi), c, d, int(m.sum())))
-    return out
+    h = jnp.asarray(heights)
+    e = np.asarray(height_edges, float)
+    sel = [((h >= lo) if k == 0 else (h > lo)) & (h <= hi) for k, (lo, hi) in enumerate(zip(e[:-1], e[1:]))]
+    dens = jnp.stack([pdf(values, bins, m)[1] for m in sel])
+    return 0.5 * (np.asarray(bins)[1:] + np.asarray(bins)[:-1]), dens, jnp.stack([jnp.sum(m) for m in sel])
 
 
 def phase_folded(t, counts, frequency: float, n_bins: int):
@@ -77,14 +96,13 @@ def phase_folded(t, counts, frequency: float, n_bins: int):
     Used for the collision counts against phase (Fig. 8): the series' new contacts
     per interval, folded onto one cycle.
     """
-    ph = cycle_phase(np.asarray(t), frequency)
+    ph = cycle_phase(t, frequency)
     # samples on a bin edge (t f = k / n_bins in exact arithmetic) go to the bin they start
-    k = np.minimum(np.floor(ph * n_bins + 1e-9).astype(int), n_bins - 1)
-    c = np.asarray(counts, float).reshape(len(ph), -1)
-    sums = np.zeros((n_bins, c.shape[1]))
-    np.add.at(sums, k, c)
-    n = np.bincount(k, minlength=n_bins)[:, None]
-    return (np.arange(n_bins) + 0.5) / n_bins, sums / np.maximum(n, 1)
+    k = jnp.minimum(jnp.floor(ph * n_bins + 1e-9).astype(jnp.int32), n_bins - 1)
+    c = jnp.asarray(counts, ph.dtype).reshape(ph.shape[0], -1)
+    sums = jax.ops.segment_sum(c, k, num_segments=n_bins)
+    n = jax.ops.segment_sum(jnp.ones_like(ph), k, num_segments=n_bins)[:, None]
+    return (np.arange(n_bins) + 0.5) / n_bins, sums / jnp.maximum(n, 1)
 
 
 def polar_kinematics(x, v):
@@ -94,32 +112,38 @@ def polar_kinematics(x, v):
     R_xz = sqrt(x^2 + z^2) [m]; alpha_y in [0, pi]: angle between v and +Y
     (< pi/2 moving up); alpha_xz in [0, 2 pi): angle of (v_x, v_z) from +X.
     """
-    x, v = np.asarray(x), np.asarray(v)
-    theta = np.mod(np.arctan2(x[..., 2], x[..., 0]), 2 * np.pi)
-    r = np.hypot(x[..., 0], x[..., 2])
-    speed = np.linalg.norm(v, axis=-1)
-    alpha_y = np.arccos(np.clip(v[..., 1] / np.maximum(speed, 1e-30), -1.0, 1.0))
-    alpha_xz = np.mod(np.arctan2(v[..., 2], v[..., 0]), 2 * np.pi)
+    x, v = jnp.asarray(x), jnp.asarray(v)
+    theta = jnp.mod(jnp.arctan2(x[..., 2], x[..., 0]), 2 * jnp.pi)
+    r = jnp.hypot(x[..., 0], x[..., 2])
+    speed = jnp.linalg.norm(v, axis=-1)
+    alpha_y = jnp.arccos(jnp.clip(v[..., 1] / jnp.maximum(speed, 1e-30), -1.0, 1.0))
+    alpha_xz = jnp.mod(jnp.arctan2(v[..., 2], v[..., 0]), 2 * jnp.pi)
     return theta, r, alpha_y, alpha_xz
 
 
-def conditional_pdfs(x, y, x_edges, y_bins):
-    """PDF of ``y`` in each interval of ``x`` (Figs. 10-11): (len(x_edges) - 1, len(y_bins) - 1)."""
-    x, y = np.asarray(x).ravel(), np.asarray(y).ravel()
-    h, _, _ = np.histogram2d(x, y, bins=[x_edges, y_bins])
-    width = np.diff(y_bins)[None, :]
-    return h / np.maximum(h.sum(axis=1, keepdims=True), 1) / width
+def conditional_pdfs(x, y, x_edges, y_bins, weights=None):
+    """PDF of ``y`` in each interval (x_k, x_k+1] of ``x`` (Figs. 10-11):
+    (len(x_edges) - 1, len(y_bins) - 1); ``weights`` as in :func:`pdf`."""
+    x = jnp.asarray(x)
+    w = jnp.ones_like(x) if weights is None else jnp.asarray(weights, x.dtype)
+    e = np.asarray(x_edges, float)
+    return jnp.stack([pdf(y, y_bins, w * (((x >= lo) if k == 0 else (x > lo)) & (x <= hi)))[1]
+                      for k, (lo, hi) in enumerate(zip(e[:-1], e[1:]))])
 
 
-def angle_correlation(a, b):
-    """Circular correlation of two angle samples [rad] (1: alpha_xz follows theta exactly)."""
-    a, b = np.asarray(a).ravel(), np.asarray(b).ravel()
-    return float(np.abs(np.mean(np.exp(1j * (a - b)))))
+def angle_correlation(a, b, weights=None):
+    """Circular correlation |<exp(i (a - b))>| of two angle samples [rad] (1: alpha_xz
+    follows theta exactly, 0: unrelated)."""
+    d = jnp.asarray(a) - jnp.asarray(b)
+    w = jnp.ones_like(d) if weights is None else jnp.asarray(weights, d.dtype)
+    n = jnp.maximum(jnp.sum(w), 1e-30)
+    return jnp.hypot(jnp.sum(w * jnp.cos(d)), jnp.sum(w * jnp.sin(d))) / n
 
 
 def cube_statistics(x, values, side: float, origin):
     """Mean, standard deviation and count of ``values`` (T, N) per cube of side ``side``
-    and snapshot (Fig. 12, local heterogeneity of C in cubes of 2 d).
+    and snapshot (Fig. 12, local heterogeneity of C in cubes of 2 d). Host (numpy):
+    the set of occupied cubes is data dependent.
 
     Cubes tile space from ``origin`` (3,) [m]. Returns (cube index (K, 3), mean (T, K),
     std (T, K), count (T, K)) for the cubes occupied in any snapshot.
@@ -144,12 +168,12 @@ def fluid_power(v, fluid_force, buoyancy):
     v, fluid_force: (..., 3) [m/s, N] (fluid_force is the stress part, the run's
     /particles/fluid_force); buoyancy: (3,) [N].
     """
-    v, f, b = np.asarray(v), np.asarray(fluid_force), np.asarray(buoyancy)
-    p_d = np.sum(f * v, axis=-1)
-    p_b = v @ b
+    v, f, b = jnp.asarray(v), jnp.asarray(fluid_force), jnp.asarray(buoyancy)
+    p_d = jnp.sum(f * v, axis=-1)
+    p_b = jnp.sum(v * b, axis=-1)
     return p_d + p_b, p_d, p_b
 
 
 __all__ = ["PAPER_PHASES", "angle_correlation", "axis_kinetic_energy", "conditional_pdfs", "cube_statistics",
            "cycle_phase", "fluid_power", "height_binned_pdfs", "kinetic_energy", "pdf", "phase_folded",
-           "phase_pdfs", "polar_kinematics"]
+           "phase_pdfs", "phase_weights", "polar_kinematics"]

@@ -108,6 +108,7 @@ def analyze_run(path, t_from: float | None = None, field_cycles: int = 40, voron
 
     ek = kinematics.kinetic_energy(v_w, r["mass"]) / norm
     hy = (x_w[..., 1] - y_wall) / d
+    ek = np.asarray(ek)
     out = {"path": str(path), "d": d, "radius": R, "frequency": fr, "norm": norm, "t_from": t_from, "t_end": t_end,
            "y_wall": y_wall, "layer": layer}
 
@@ -125,6 +126,7 @@ def analyze_run(path, t_from: float | None = None, field_cycles: int = 40, voron
     out["phase_pdf_ek"] = kinematics.phase_pdfs(t_w[ph_sel], ek[ph_sel], fr, ek_bins)
     out["phase_pdf_c"] = kinematics.phase_pdfs(t_w[ph_sel], c_w[ph_sel], fr, c_bins)
     h_edges = np.arange(0.0, 20.0 + 1e-9, 5.0)
+    out["height_edges"] = h_edges
     out["height_pdf_ek"] = kinematics.height_binned_pdfs(ek[ph_sel], hy[ph_sel], h_edges, ek_bins)
     out["height_pdf_c"] = kinematics.height_binned_pdfs(c_w[ph_sel], hy[ph_sel], h_edges, c_bins)
 
@@ -140,7 +142,7 @@ def analyze_run(path, t_from: float | None = None, field_cycles: int = 40, voron
     th_edges = np.linspace(0, 2 * np.pi, 13)
     ang_bins = np.linspace(0, 2 * np.pi, 37)
     out["alpha_xz_vs_theta"] = kinematics.conditional_pdfs(theta[up], alpha_xz[up], th_edges, ang_bins)
-    out["alpha_xz_theta_correlation"] = kinematics.angle_correlation(alpha_xz[up], theta[up])
+    out["alpha_xz_theta_correlation"] = float(kinematics.angle_correlation(alpha_xz, theta, up))
     r_edges = np.arange(0, 7.0 + 1e-9, 1.4) * d
     out["r_edges"] = r_edges
     out["alpha_y_vs_r"] = kinematics.conditional_pdfs(rxz[up], alpha_y[up], r_edges, np.linspace(0, np.pi, 19))
@@ -167,7 +169,11 @@ def analyze_run(path, t_from: float | None = None, field_cycles: int = 40, voron
     immersed = "fluid_force" in r
     if immersed:
         p_t, p_d, p_b = kinematics.fluid_power(v_w, r["fluid_force"][win], r["buoyancy"])
-        out["power_pdf"] = {k: kinematics.pdf(p[ph_sel], 100) for k, p in
+        def power_bins(p):
+            lo, hi = np.percentile(np.asarray(p[ph_sel]), [0.5, 99.5])
+            return np.linspace(lo, hi, 101)
+
+        out["power_pdf"] = {k: kinematics.pdf(p[ph_sel], power_bins(p)) for k, p in
                             (("total", p_t), ("drag", p_d), ("buoyancy", p_b))}
         out["power_below_5d_negative_fraction"] = float(np.mean(p_t[ph_sel][hy[ph_sel] <= 5] < 0))
         vals += [p_t[fi][..., None], p_d[fi][..., None], p_b[fi][..., None]]
