@@ -221,7 +221,9 @@ def _two_nearest(lat: Lattice, points):
     # the two nearest of the owners of the 27 coarse points around each fine
     # point's coarse point (measured against brute force on paper-bed snapshots:
     # 1 lattice point in 3e5 differs; an extra step-1 pass on the fine lattice
-    # changed the largest per-cell error from 1.4 % to 1.3 % at twice the cost)
+    # changed the largest per-cell error from 1.4 % to 1.3 % at twice the cost;
+    # only the 8 coarse points bracketing the fine point: 0.4 % of the points
+    # wrong and single cells off by 7 % at d/6)
     return _best_two(coarse, cshape, ijk // r, pts, points, offs)
 
 
