@@ -105,11 +105,15 @@ def fig11_radius(results, ax):
     ax.set(xlabel="R_xz / d", ylabel="fraction moving up (alpha_y < pi/2)", title="Fig. 11: H_y > 5 d")
 
 
-def fig12_heterogeneity(results, ax):
+def fig12_heterogeneity(results, axes):
+    styles = ("-", "--", ":")
     for r in results:
+        for k, (h_d, r_d, c, dens, n) in enumerate(r["cube_pdfs"]):
+            axes[0].plot(c, dens, ls=styles[k % 3], label=f"{_label(r)} H_y {h_d:g} d, R_xz {r_d:g} d")
         c, dens = r["cube_std_pdf"]
-        ax.plot(c, dens, label=_label(r))
-    ax.set(xlabel="std of C in a 2 d cube", ylabel="PDF", title="Fig. 12c-d: local heterogeneity")
+        axes[1].plot(c, dens, label=_label(r))
+    axes[0].set(xlabel="C", ylabel="PDF", title="Fig. 12a-b: C in sampled 2 d cubes (Z = 0)")
+    axes[1].set(xlabel="std of C in a 2 d cube", ylabel="PDF", title="Fig. 12c-d: local heterogeneity")
 
 
 def _plane(ax, plane, k, d, y_wall, title):
@@ -198,7 +202,7 @@ def write_all(results, out_dir: str) -> list[str]:
         ("fig06_phase", 1, 2, "row", fig06_phase), ("fig07_height", 1, 2, "row", fig07_height),
         ("fig08_collisions", 1, 3, "row", fig08_collisions), ("fig09_axis_ek", 1, 1, "one", fig09_axes),
         ("fig10_theta", 1, n, "row", fig10_theta), ("fig11_radius", 1, 1, "one", fig11_radius),
-        ("fig12_heterogeneity", 1, 1, "one", fig12_heterogeneity), ("fig13_fields", n, 4, "grid", fig13_fields),
+        ("fig12_heterogeneity", 1, 2, "row", fig12_heterogeneity), ("fig13_fields", n, 4, "grid", fig13_fields),
         ("fig14_convection", n, 2, "grid", fig14_convection), ("fig16_momentum", 1, 1, "one", fig16_momentum),
         ("fig16_fields", n, 2, "grid", fig16_fields),
     ]

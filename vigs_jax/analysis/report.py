@@ -158,6 +158,17 @@ def analyze_run(path, t_from: float | None = None, field_cycles: int = 40, voron
     keys, cmean, cstd, cnt = kinematics.cube_statistics(x_w[sel], c_w[sel], 2 * d, (-R, y_wall, -R))
     ok = cnt >= 3
     out["cube_std_pdf"] = kinematics.pdf(cstd[ok], np.arange(0, 0.3 + 1e-9, 0.01))
+    # PDFs of C in the paper's sampled 2 d cubes (Fig. 12a-b): centred on Z = 0 at
+    # heights 6, 8, 10 d and R_xz = 0, 2, 5 d (those that fit in the cylinder)
+    samples = []
+    xs_sel, cs_sel = x_w[sel], c_w[sel]
+    for h_d in (6.0, 8.0, 10.0):
+        for r_d in (r for r in (0.0, 2.0, 5.0) if (r + 1.0) * d <= R):
+            centre = np.array([r_d * d, y_wall + h_d * d, 0.0])
+            inside = np.all(np.abs(xs_sel - centre) <= d, axis=-1) & np.isfinite(cs_sel)
+            if inside.sum() > 1:
+                samples.append((h_d, r_d, *kinematics.pdf(cs_sel[inside], c_bins), int(inside.sum())))
+    out["cube_pdfs"] = samples
 
     # ---- VWGI fields over the last field_cycles cycles (Figs. 4, 13, 14, 16, 17) ------------
     # the mesh starts at the layer's mean centre plane: below it is the vibrating wall, not the bed
