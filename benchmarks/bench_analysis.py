@@ -3,7 +3,8 @@
   * container-bounded Voronoi volumes (lattice + jump flooding) per snapshot at
     lattice spacings d/4, d/6, d/8, single and vmapped in batches of 8;
   * VWGI of one snapshot: 6 925 mesh points (0.8 d), 11 candidate h, 5 fields,
-    and its parts (pair list, weights and W_t, selection and sums).
+    with the dense pair list and with the lattice-offset pairs (MeshLattice), and
+    the parts (pair lists, weights and W_t).
 
     python benchmarks/bench_analysis.py RUN.h5 [--snapshot K] [--json out.json]
 """
@@ -74,7 +75,12 @@ def main():
     rows["mesh_points"], rows["pairs"] = int(mesh.shape[0]), cap
     rows["vwgi_ms"] = 1e3 * _time(jax.jit(lambda x, v, y: vwgi.interpolate(mesh, x, v, y, hs, cap)), x, vol, vals)
     rows["vwgi_pair_list_ms"] = 1e3 * _time(jax.jit(lambda x: vwgi.pair_list(mesh, x, float(hs.max()), cap)), x)
-    pairs = vwgi.pair_list(mesh, x, float(hs.max()), cap)
+    lattice = vwgi.MeshLattice(np.asarray(mesh, np.float64), 0.8 * d, float(hs.max()))
+    rows["vwgi_lattice_ms"] = 1e3 * _time(jax.jit(lambda x, v, y: vwgi.interpolate_on_lattice(lattice, x, v, y, hs)),
+                                          x, vol, vals)
+    rows["vwgi_lattice_pairs_ms"] = 1e3 * _time(jax.jit(lattice.pairs), x)
+    rows["lattice_pair_slots"] = int(len(lattice.offsets) * x.shape[0])
+    pairs = lattice.pairs(x)
 
     def wt(v):
         w = vwgi.weights(pairs, v, hs)

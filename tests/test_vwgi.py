@@ -208,3 +208,23 @@ def test_cube_statistics_against_a_loop():
             if sel.sum() > 1:
                 assert mean[t, kk] == pytest.approx(c[t, sel].mean())
                 assert std[t, kk] == pytest.approx(c[t, sel].std(ddof=1))
+
+
+def test_lattice_pairs_equal_the_dense_pair_list(scene):
+    pts, vol, mesh = scene
+    lat = vwgi.MeshLattice(mesh, 0.8 * D, float(HS.max()))
+    fast = lat.pairs(jnp.asarray(pts))
+    dense = vwgi.pair_list(jnp.asarray(mesh), jnp.asarray(pts), float(HS.max()), 40000)
+    assert int(fast.count) == int(dense.count)
+    as_set = lambda p: {(int(i), int(j)) for i, j in zip(p.point, p.particle) if i < len(mesh)}  # noqa: E731
+    assert as_set(fast) == as_set(dense)
+    rng = np.random.default_rng(2)
+    vals = rng.normal(size=(len(pts), 3))
+    a = jax.jit(lambda x, v, y: vwgi.interpolate_on_lattice(lat, x, v, y, HS))(
+        jnp.asarray(pts), jnp.asarray(vol), jnp.asarray(vals))
+    f, wt, h = vwgi.interpolate_bruteforce(mesh, pts, vol, vals, HS)
+    np.testing.assert_allclose(np.asarray(a.values), f, atol=1e-12 * np.abs(f).max())
+    np.testing.assert_array_equal(np.asarray(a.h), h)
+    with pytest.raises(ValueError, match="cutoff"):
+        vwgi.interpolate_on_lattice(vwgi.MeshLattice(mesh, 0.8 * D, D), jnp.asarray(pts), jnp.asarray(vol),
+                                    jnp.asarray(vals), HS)

@@ -190,17 +190,11 @@ def analyze_run(path, t_from: float | None = None, field_cycles: int = 40, voron
         vals += [p_t[fi][..., None], p_d[fi][..., None], p_b[fi][..., None]]
         names += ["Power_t", "Power_d", "Power_b"]
     yv = np.concatenate(vals, axis=-1)
-    mj = jnp.asarray(mesh, x_w.dtype)
-    probe = vwgi.pair_list(mj, jnp.asarray(x_w[fi[0]]), float(hs.max()), 1)
-    cap = int(1.5 * int(probe.count)) + 1024
-    interp = jax.jit(lambda x, v, y: vwgi.interpolate(mj, x, v, y, hs, cap))
+    lattice = vwgi.MeshLattice(mesh, mesh_spacing_d * d, float(hs.max()))
+    interp = jax.jit(lambda x, v, y: vwgi.interpolate_on_lattice(lattice, x, v, y, hs))
     f_all, wt_all = [], []
     for j, k in enumerate(fi):
         res = interp(jnp.asarray(x_w[k]), jnp.asarray(vols[k]), jnp.asarray(yv[j]))
-        if bool(res.overflow):  # re-allocate and redo this snapshot
-            cap = int(1.5 * int(vwgi.pair_list(mj, jnp.asarray(x_w[k]), float(hs.max()), 1).count)) + 1024
-            interp = jax.jit(lambda x, v, y: vwgi.interpolate(mj, x, v, y, hs, cap))
-            res = interp(jnp.asarray(x_w[k]), jnp.asarray(vols[k]), jnp.asarray(yv[j]))
         f_all.append(np.asarray(res.values))
         wt_all.append(np.asarray(res.wt))
     f_all, wt_all = np.stack(f_all), np.stack(wt_all)  # (K, M, k), (K, M)

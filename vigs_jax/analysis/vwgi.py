@@ -8,9 +8,12 @@ of spacing 0.8 d inside the cylinder:
     h_i = the candidate (d, 1.5 d, ..., 6 d) whose W_t,i is closest to 1,
     f(X_i) = sum_j y_j W_ij(h_i).
 
-The work is done on a fixed-capacity list of (mesh point, sphere) pairs within
-the largest h (:func:`pair_list`, overflow flagged), as segment sums over the
-pairs, so one snapshot is one jitted call and a batch of snapshots one vmap.
+The work is done on a list of (mesh point, sphere) pairs within the largest h,
+as segment sums over the pairs, so one snapshot is one jitted call and a batch
+of snapshots one vmap. On the cubic mesh each sphere enumerates its mesh points
+as fixed lattice offsets (:class:`MeshLattice`, no overflow possible); for
+arbitrary points :func:`pair_list` builds a fixed-capacity list from the dense
+distances (overflow flagged). Both give the same pairs (tested).
 
 Note on W_t. Where Voronoi cells tile the space around a point, sum_j Vo_j g(r_j)
 approximates the integral of g over the ball, so W_t -> 3 int_0^1 s^2 exp(-s^2/2) ds
@@ -110,16 +113,8 @@ class Interpolation(NamedTuple):
     overflow: jnp.ndarray
 
 
-def interpolate(mesh, x, vol, values, hs, capacity: int, normalise: bool = False) -> Interpolation:
-    """VWGI of per-sphere ``values`` (N, k) at the ``mesh`` points (M, 3).
-
-    x: (N, 3) sphere centres [m]; vol: (N,) their Voronoi volumes [m^3];
-    hs: (H,) candidate support radii [m] (static numpy); capacity: pair-list size.
-    ``normalise``: divide by W_t (a partition of unity; off = the paper's Eq. 14).
-    Pure; jit with the static arguments bound, vmap over snapshots.
-    """
-    m = mesh.shape[0]
-    pairs = pair_list(mesh, x, float(np.max(hs)), capacity)
+def _interpolate_pairs(pairs: Pairs, m: int, vol, values, hs, normalise: bool) -> Interpolation:
+    """The VWGI sums over a pair list (padding entries point at index m)."""
     w = weights(pairs, vol, hs)  # (C, H)
     wt_all = jax.ops.segment_sum(w, pairs.point, num_segments=m + 1)[:m]  # (M, H)
     best = jnp.argmin(jnp.abs(1.0 - wt_all), axis=1)  # (M,)
@@ -130,7 +125,68 @@ def interpolate(mesh, x, vol, values, hs, capacity: int, normalise: bool = False
     wt = jnp.take_along_axis(wt_all, best[:, None], axis=1)[:, 0]
     if normalise:
         f = f / jnp.maximum(wt, 1e-30)[:, None]
-    return Interpolation(f, wt, jnp.asarray(hs, x.dtype)[best], pairs.overflow)
+    return Interpolation(f, wt, jnp.asarray(hs, vol.dtype)[best], pairs.overflow)
+
+
+def interpolate(mesh, x, vol, values, hs, capacity: int, normalise: bool = False) -> Interpolation:
+    """VWGI of per-sphere ``values`` (N, k) at arbitrary ``mesh`` points (M, 3).
+
+    x: (N, 3) sphere centres [m]; vol: (N,) their Voronoi volumes [m^3];
+    hs: (H,) candidate support radii [m] (static numpy); capacity: pair-list size.
+    ``normalise``: divide by W_t (a partition of unity; off = the paper's Eq. 14).
+    Pure; jit with the static arguments bound, vmap over snapshots. On the
+    regular cubic mesh :func:`interpolate_on_lattice` gives the same result faster.
+    """
+    pairs = pair_list(mesh, x, float(np.max(hs)), capacity)
+    return _interpolate_pairs(pairs, mesh.shape[0], vol, values, hs, normalise)
+
+
+class MeshLattice:
+    """A cubic mesh (from :func:`cylinder_mesh`) with its lattice structure (host, static).
+
+    Lets every sphere enumerate the mesh points within the cutoff as fixed
+    offsets from its nearest lattice node, so the pair list needs neither the
+    dense point-sphere distances nor a compaction, and cannot overflow.
+    """
+
+    def __init__(self, points, spacing: float, cutoff: float):
+        pts = np.asarray(points, np.float64)
+        self.points, self.spacing, self.cutoff = pts, float(spacing), float(cutoff)
+        self.origin = pts.min(axis=0)
+        ijk = np.round((pts - self.origin) / spacing).astype(int)
+        if np.max(np.abs(ijk * spacing + self.origin - pts)) > 1e-6 * spacing:
+            raise ValueError("MeshLattice: the mesh points are not on a cubic lattice of the given spacing")
+        reach = cutoff / spacing + math.sqrt(3.0) / 2.0  # node-to-sphere distance is at most s sqrt(3)/2
+        self.pad = int(math.ceil(reach))
+        k = np.arange(-self.pad, self.pad + 1)
+        offs = np.stack(np.meshgrid(k, k, k, indexing="ij"), -1).reshape(-1, 3)
+        self.offsets = offs[np.linalg.norm(offs, axis=1) <= reach]
+        shape = ijk.max(axis=0) + 1 + 2 * self.pad
+        lookup = np.full(shape, -1, np.int64)
+        lookup[tuple((ijk + self.pad).T)] = np.arange(len(pts))
+        self.shape, self.lookup = tuple(int(n) for n in shape), lookup.reshape(-1)
+
+    def pairs(self, x) -> Pairs:
+        """All (mesh point, sphere) pairs within the cutoff: (N K,) entries, K offsets."""
+        dt = x.dtype
+        m, n = len(self.points), x.shape[0]
+        base = jnp.round((x - jnp.asarray(self.origin, dt)) / self.spacing).astype(jnp.int32) + self.pad
+        node = jnp.clip(base[:, None, :] + jnp.asarray(self.offsets, jnp.int32)[None], 0,
+                        jnp.asarray(self.shape, jnp.int32) - 1)
+        flat = (node[..., 0] * self.shape[1] + node[..., 1]) * self.shape[2] + node[..., 2]
+        pt = jnp.asarray(self.lookup, jnp.int32)[flat]  # (N, K), -1 where no mesh point
+        r2 = jnp.sum((jnp.asarray(self.points, dt)[jnp.maximum(pt, 0)] - x[:, None, :]) ** 2, axis=-1)
+        ok = (pt >= 0) & (r2 <= self.cutoff**2)
+        particle = jnp.broadcast_to(jnp.arange(n, dtype=jnp.int32)[:, None], pt.shape)
+        return Pairs(jnp.where(ok, pt, m).reshape(-1), jnp.where(ok, particle, n).reshape(-1),
+                     jnp.where(ok, r2, jnp.inf).reshape(-1), jnp.sum(ok), jnp.array(False))
+
+
+def interpolate_on_lattice(lattice: MeshLattice, x, vol, values, hs, normalise: bool = False) -> Interpolation:
+    """:func:`interpolate` on a :class:`MeshLattice` (its cutoff >= max(hs)); no capacity."""
+    if lattice.cutoff < float(np.max(hs)) * (1 - 1e-12):
+        raise ValueError(f"MeshLattice cutoff = {lattice.cutoff:g} m is below the largest h = {np.max(hs):g} m")
+    return _interpolate_pairs(lattice.pairs(x), len(lattice.points), vol, values, hs, normalise)
 
 
 def interpolate_bruteforce(mesh, x, vol, values, hs, normalise: bool = False):
@@ -172,6 +228,7 @@ def bed_mask(c_mean, c_crit: float):
     return c_mean >= c_crit
 
 
-__all__ = ["BULK_WT", "Interpolation", "Pairs", "bed_mask", "cell_average", "cylinder_mesh",
-           "gaussian_interpolate", "h_candidates", "interpolate", "interpolate_bruteforce", "pair_list",
+__all__ = ["BULK_WT", "Interpolation", "MeshLattice", "Pairs", "bed_mask", "cell_average", "cylinder_mesh",
+           "gaussian_interpolate", "h_candidates", "interpolate", "interpolate_bruteforce", "interpolate_on_lattice",
+           "pair_list",
            "weights"]
