@@ -157,8 +157,13 @@ def test_cli_analyze_writes_figures_and_key_scalars(settled, tmp_path):
     assert len(pngs) == 13 and "fig14_convection.png" in pngs  # dry: no Fig. 17
 
 
-def test_cli_analyze_missing_file(tmp_path):
+def test_cli_analyze_bad_input(settled, tmp_path):
     from vigs_jax.cli import main
 
     with pytest.raises(SystemExit, match="no such run file"):
         main(["analyze", str(tmp_path / "missing.h5"), "--out", str(tmp_path)])
+    _, path, _ = settled
+    with pytest.raises(SystemExit, match=r"--voronoi-cells = 1.0 is out of range: must be >= 2 cells per d"):
+        main(["analyze", str(path), "--voronoi-cells", "1", "--out", str(tmp_path)])
+    with pytest.raises(SystemExit, match=r"fewer than 2 snapshots at t >= 5.0 s \(run ends at 0.04"):
+        main(["analyze", str(path), "--from", "5", "--out", str(tmp_path)])

@@ -132,12 +132,20 @@ def cmd_analyze(args) -> int:
     for fpath in files:
         if not os.path.exists(fpath):
             raise SystemExit(f"vigs: {fpath}: no such run file")
+    for key, value, ok, limit in (("--voronoi-cells", args.voronoi_cells, args.voronoi_cells >= 2, ">= 2 cells per d"),
+                                  ("--field-cycles", args.field_cycles, args.field_cycles >= 1, ">= 1"),
+                                  ("--c-crit", args.c_crit, 0 <= args.c_crit < 1, "in [0, 1)")):
+        if not ok:
+            raise SystemExit(f"vigs: {key} = {value} is out of range: must be {limit}")
     say = (lambda m: None) if args.quiet else (lambda m: print(f"vigs: {m}", file=sys.stderr))  # noqa: E731
     results = []
     for fpath in files:
         say(f"analysing {fpath}")
-        results.append(analyze_run(fpath, t_from=args.t_from, field_cycles=args.field_cycles,
-                                   voronoi_spacing_d=1.0 / args.voronoi_cells, c_crit=args.c_crit))
+        try:
+            results.append(analyze_run(fpath, t_from=args.t_from, field_cycles=args.field_cycles,
+                                       voronoi_spacing_d=1.0 / args.voronoi_cells, c_crit=args.c_crit))
+        except ValueError as e:  # e.g. a window with no snapshots
+            raise SystemExit(f"vigs: {e}")
     os.makedirs(args.out, exist_ok=True)
     paths = figures.write_all(results, args.out)
     summary = {os.path.basename(r["path"]): key_scalars(r) for r in results}
