@@ -79,9 +79,7 @@ def analyze_run(path, t_from: float | None = None, field_cycles: int = 40, voron
     if win.size < 2:
         raise ValueError(f"{path}: fewer than 2 snapshots at t >= {t_from} s (run ends at {t_end} s)")
     t_w, x_w, v_w = t[win], r["pos"][win], r["vel"][win]
-    phase = kinematics.cycle_phase(t_w, fr)
-    dist = np.array([np.minimum(np.abs(phase - p), 1 - np.abs(phase - p)) for p in kinematics.PAPER_PHASES])
-    at_phase = np.any(dist < 1e-3, axis=0)
+    at_phase = np.asarray(kinematics.phase_weights(t_w, fr).sum(axis=0) > 0)  # snapshots at the paper's phases
     t_field = max(t_from, t_end - field_cycles / fr)
     in_field = t_w >= t_field - 1e-9
     need = np.flatnonzero(at_phase | in_field)

@@ -112,6 +112,24 @@ def _indices(shape):
                      -1).reshape(-1, 3)
 
 
+def _flat(q, shape):
+    """C-order flat index of lattice indices q (..., 3)."""
+    return (q[..., 0] * shape[1] + q[..., 1]) * shape[2] + q[..., 2]
+
+
+def _candidate(owner_flat, shape, ijk, pts, table, off):
+    """The seed owning lattice point ijk + off (-1 if none or off the lattice) and its
+    squared distance to pts (P, 3); ``table``: seed positions with a far row last."""
+    nb = ijk + off
+    ok = jnp.all((nb >= 0) & (nb < jnp.asarray(shape, jnp.int32)), axis=1)
+    cid = jnp.where(ok, owner_flat[jnp.where(ok, _flat(nb, shape), 0)], -1)
+    return cid, jnp.sum((table[jnp.where(cid < 0, table.shape[0] - 1, cid)] - pts) ** 2, axis=1)
+
+
+def _seed_table(points):
+    return jnp.concatenate([points, jnp.full((1, 3), _FAR, points.dtype)])
+
+
 def _best_of(owner_flat, shape, ijk, pts, points, offsets):
     """For each lattice point (ijk (P, 3), coordinates pts (P, 3)) the nearest of the
     seeds owning the points ijk + o, o in ``offsets`` (K, 3) traced int32 (-1 = none).
@@ -119,17 +137,11 @@ def _best_of(owner_flat, shape, ijk, pts, points, offsets):
     A scan over the offsets keeps the memory at one candidate array; every
     candidate is one gather from the owner array and one from the seed table.
     """
-    table = jnp.concatenate([points, jnp.full((1, 3), _FAR, points.dtype)])
-    g = points.shape[0]
-    dims = jnp.asarray(shape, jnp.int32)
+    table = _seed_table(points)
 
     def body(carry, off):
         best_id, best_d2 = carry
-        nb = ijk + off
-        ok = jnp.all((nb >= 0) & (nb < dims), axis=1)
-        flat = (nb[:, 0] * shape[1] + nb[:, 1]) * shape[2] + nb[:, 2]
-        cid = jnp.where(ok, owner_flat[jnp.where(ok, flat, 0)], -1)
-        d2 = jnp.sum((table[jnp.where(cid < 0, g, cid)] - pts) ** 2, axis=1)
+        cid, d2 = _candidate(owner_flat, shape, ijk, pts, table, off)
         better = d2 < best_d2
         return (jnp.where(better, cid, best_id), jnp.where(better, d2, best_d2)), None
 
@@ -150,15 +162,14 @@ def _place_seeds(shape, idx, g):
     size = int(np.prod(shape))
     dims = jnp.asarray(shape, jnp.int32)
     ids = jnp.arange(g, dtype=jnp.int32)
-    flat = lambda q: (q[:, 0] * shape[1] + q[:, 1]) * shape[2] + q[:, 2]  # noqa: E731
-    owner = jnp.full((size + 1,), -1, jnp.int32).at[flat(idx)].set(ids)  # slot ``size``: discard
-    placed = owner[flat(idx)] == ids
+    owner = jnp.full((size + 1,), -1, jnp.int32).at[_flat(idx, shape)].set(ids)  # slot ``size``: discard
+    placed = owner[_flat(idx, shape)] == ids
 
     def body(carry, off):
         owner, placed = carry
         q = idx + off
         ok = jnp.all((q >= 0) & (q < dims), axis=1)
-        fq = jnp.where(ok, flat(q), size)
+        fq = jnp.where(ok, _flat(q, shape), size)
         want = ok & ~placed & (owner[fq] < 0)
         owner = owner.at[jnp.where(want, fq, size)].set(ids)
         return (owner, placed | (want & (owner[fq] == ids))), None
@@ -169,8 +180,8 @@ def _place_seeds(shape, idx, g):
 
 def jump_flood(shape, origin, spacing: float, points):
     """Nearest of ``points`` (G, 3) for each point of a lattice, by jump flooding
-    (:func:`jfa_steps`); ids (prod(shape),) int32, C order. Needs spacing < (smallest seed
-    distance)/sqrt(3) so that no two seeds share a lattice point."""
+    (:func:`jfa_steps`); ids (prod(shape),) int32, C order. Seeds sharing a lattice
+    cell are spread to free neighbours first (:func:`_place_seeds`)."""
     ijk = _indices(shape)
     pts = jnp.asarray(origin, points.dtype) + (ijk.astype(points.dtype) + 0.5) * spacing
     idx = jnp.floor((points - jnp.asarray(origin, points.dtype)) / spacing).astype(jnp.int32)
@@ -185,17 +196,11 @@ def jump_flood(shape, origin, spacing: float, points):
 
 def _best_two(owner_flat, shape, ijk, pts, points, offsets):
     """As :func:`_best_of`, but the two nearest distinct seeds: (id1, d1^2, id2, d2^2)."""
-    table = jnp.concatenate([points, jnp.full((1, 3), _FAR, points.dtype)])
-    g = points.shape[0]
-    dims = jnp.asarray(shape, jnp.int32)
+    table = _seed_table(points)
 
     def body(carry, off):
         i1, d1, i2, d2 = carry
-        nb = ijk + off
-        ok = jnp.all((nb >= 0) & (nb < dims), axis=1)
-        flat = (nb[:, 0] * shape[1] + nb[:, 1]) * shape[2] + nb[:, 2]
-        cid = jnp.where(ok, owner_flat[jnp.where(ok, flat, 0)], -1)
-        d = jnp.sum((table[jnp.where(cid < 0, g, cid)] - pts) ** 2, axis=1)
+        cid, d = _candidate(owner_flat, shape, ijk, pts, table, off)
         new = (cid != i1) & (cid != i2) & (cid >= 0)
         first = new & (d < d1)
         second = new & ~first & (d < d2)
