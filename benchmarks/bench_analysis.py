@@ -12,22 +12,9 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import platform
-import time
 from functools import partial
 
-
-def _time(fn, *args, repeats=5):
-    import jax
-
-    jax.block_until_ready(fn(*args))
-    best = float("inf")
-    for _ in range(repeats):
-        t = time.perf_counter()
-        jax.block_until_ready(fn(*args))
-        best = min(best, time.perf_counter() - t)
-    return best
+from _timing import best_time, machine_meta  # benchmarks/ is on sys.path when run as a script
 
 
 def main():
@@ -36,6 +23,7 @@ def main():
     ap.add_argument("--snapshot", type=int, default=-1)
     ap.add_argument("--json", default=None)
     args = ap.parse_args()
+    timed = partial(best_time, repeats=5)
 
     import vigs_jax  # noqa: F401  (XLA flags)
     import h5py
@@ -61,8 +49,8 @@ def main():
         one = jax.jit(partial(voronoi.voronoi_volumes, lat))
         many = jax.jit(jax.vmap(partial(voronoi.voronoi_volumes, lat)))
         gb = jnp.asarray(np.concatenate([batch_pos, np.repeat(gen[None, 800:], 8, 0)], 1), jnp.float32)
-        rows[f"voronoi_d{n}_ms"] = 1e3 * _time(one, g32)
-        rows[f"voronoi_d{n}_batch8_ms_per_snapshot"] = 1e3 * _time(many, gb) / 8
+        rows[f"voronoi_d{n}_ms"] = 1e3 * timed(one, g32)
+        rows[f"voronoi_d{n}_batch8_ms_per_snapshot"] = 1e3 * timed(many, gb) / 8
         print(f"voronoi d/{n} lattice {lat.shape}: {rows[f'voronoi_d{n}_ms']:.1f} ms, "
               f"batched {rows[f'voronoi_d{n}_batch8_ms_per_snapshot']:.1f} ms/snapshot", flush=True)
     lat = voronoi.make_lattice(R, 0.0, H, d / 6, d)
@@ -73,12 +61,12 @@ def main():
     vals = jnp.asarray(np.concatenate([vel, np.ones((800, 2))], 1), jnp.float32)
     cap = int(1.2 * int(vwgi.pair_list(mesh, x, float(hs.max()), 1).count))
     rows["mesh_points"], rows["pairs"] = int(mesh.shape[0]), cap
-    rows["vwgi_ms"] = 1e3 * _time(jax.jit(lambda x, v, y: vwgi.interpolate(mesh, x, v, y, hs, cap)), x, vol, vals)
-    rows["vwgi_pair_list_ms"] = 1e3 * _time(jax.jit(lambda x: vwgi.pair_list(mesh, x, float(hs.max()), cap)), x)
+    rows["vwgi_ms"] = 1e3 * timed(jax.jit(lambda x, v, y: vwgi.interpolate(mesh, x, v, y, hs, cap)), x, vol, vals)
+    rows["vwgi_pair_list_ms"] = 1e3 * timed(jax.jit(lambda x: vwgi.pair_list(mesh, x, float(hs.max()), cap)), x)
     lattice = vwgi.MeshLattice(np.asarray(mesh, np.float64), 0.8 * d, float(hs.max()))
-    rows["vwgi_lattice_ms"] = 1e3 * _time(jax.jit(lambda x, v, y: vwgi.interpolate_on_lattice(lattice, x, v, y, hs)),
+    rows["vwgi_lattice_ms"] = 1e3 * timed(jax.jit(lambda x, v, y: vwgi.interpolate_on_lattice(lattice, x, v, y, hs)),
                                           x, vol, vals)
-    rows["vwgi_lattice_pairs_ms"] = 1e3 * _time(jax.jit(lattice.pairs), x)
+    rows["vwgi_lattice_pairs_ms"] = 1e3 * timed(jax.jit(lattice.pairs), x)
     rows["lattice_pair_slots"] = int(len(lattice.offsets) * x.shape[0])
     pairs = lattice.pairs(x)
 
@@ -86,12 +74,10 @@ def main():
         w = vwgi.weights(pairs, v, hs)
         return jax.ops.segment_sum(w, pairs.point, num_segments=mesh.shape[0] + 1)
 
-    rows["vwgi_weights_and_wt_ms"] = 1e3 * _time(jax.jit(wt), vol)
+    rows["vwgi_weights_and_wt_ms"] = 1e3 * timed(jax.jit(wt), vol)
     print(json.dumps(rows, indent=1), flush=True)
     if args.json:
-        meta = {"machine": platform.processor() or platform.machine(), "cpus": os.cpu_count(),
-                "affinity": len(os.sched_getaffinity(0)), "jax": jax.__version__, "run": args.run,
-                "snapshot": args.snapshot}
+        meta = machine_meta(run=args.run, snapshot=args.snapshot)
         with open(args.json, "w") as fh:
             json.dump({"meta": meta, "rows": rows}, fh, indent=1)
 

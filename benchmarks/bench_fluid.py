@@ -14,22 +14,8 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import platform
-import time
 
-
-def _time(fn, *args, repeats=3):
-    import jax
-
-    out = fn(*args)
-    jax.block_until_ready(out)
-    best = float("inf")
-    for _ in range(repeats):
-        t = time.perf_counter()
-        jax.block_until_ready(fn(*args))
-        best = min(best, time.perf_counter() - t)
-    return best
+from _timing import best_time, machine_meta  # benchmarks/ is on sys.path when run as a script
 
 
 def main():
@@ -44,7 +30,6 @@ def main():
     import vigs_jax  # noqa: F401  (XLA flags)
     import jax
     import jax.numpy as jnp
-    import numpy as np
 
     from vigs_jax import config, io
     from vigs_jax.coupling import ib_fluid_step
@@ -68,9 +53,9 @@ def main():
         for _ in range(30):
             state = coupled(state)
         fluid = jax.jit(lambda s: dem.fluid_step(s, params))
-        t_fluid = _time(fluid, state)
-        t_dem = _time(jax.jit(lambda s: jax.lax.fori_loop(0, n_c, lambda _, x: dem.dry.step(x, params), s)), state)
-        t_coupled = _time(coupled, state)
+        t_fluid = best_time(fluid, state)
+        t_dem = best_time(jax.jit(lambda s: jax.lax.fori_loop(0, n_c, lambda _, x: dem.dry.step(x, params), s)), state)
+        t_coupled = best_time(coupled, state)
         cells = dem.grid.size
         dt_f = float(cfg.params.dt) * n_c
         row = {"cells_per_diameter": cpd, "grid": list(dem.grid.shape), "cells": cells,
@@ -102,11 +87,10 @@ def main():
                                                           n_force=800, iterations=args.iterations), h),
         }
         for name, (fn, arg) in tests.items():
-            parts[name] = 1e3 * _time(jax.jit(fn), arg)
+            parts[name] = 1e3 * best_time(jax.jit(fn), arg)
             print(f"{name:26s} {parts[name]:8.1f} ms", flush=True)
     if args.json:
-        meta = {"machine": platform.processor() or platform.machine(), "cpus": os.cpu_count(),
-                "affinity": len(os.sched_getaffinity(0)), "jax": jax.__version__, "ib_iterations": args.iterations}
+        meta = machine_meta(ib_iterations=args.iterations)
         with open(args.json, "w") as fh:
             json.dump({"meta": meta, "rows": rows, "parts_ms": parts}, fh, indent=1)
 
