@@ -1,4 +1,4 @@
-"""Command line: ``vigs run | pack | validate | info | summary | analyze``.
+"""Command line: ``vigs run | sweep | pack | validate | info | summary | analyze``.
 
 Precision is chosen here, once, from the config before any array is made.
 """
@@ -52,6 +52,30 @@ def cmd_run(args) -> int:
     print(f"vigs: done, t = {res.t:.4f} s in {res.wall_seconds:.1f} s wall "
           f"({res.replays} list re-allocations) -> {res.path}", file=sys.stderr)
     return 0
+
+
+def cmd_sweep(args) -> int:
+    import jax
+
+    from ._platform import set_precision
+    from .sweep import load_sweep, run_sweep
+
+    sw = load_sweep(args.sweep)
+    out = _out_path(args, args.sweep, ".h5")
+    set_precision(sw.configs[0].scene.dtype)
+    lead = jax.process_index() == 0
+    if lead:
+        print(f"vigs: sweep of {sw.n_cases} cases over {', '.join(sw.keys)} in batches of {sw.batch_size}+ on "
+              f"{jax.device_count()} device(s), {jax.process_count()} process(es) -> {out}", file=sys.stderr)
+    res = run_sweep(sw, out, progress=lead and not args.quiet)
+    if lead:
+        bad = [s for s in res["status"] if s != "done"]
+        print(f"vigs: {sw.n_cases - len(bad)} of {sw.n_cases} cases done -> {out} and "
+              f"{Path(out).with_suffix('.csv')}", file=sys.stderr)
+        for c, s in enumerate(res["status"]):
+            if s != "done":
+                print(f"vigs: case {c}: {s}", file=sys.stderr)
+    return 0 if all(s == "done" for s in res["status"]) else 3
 
 
 def cmd_pack(args) -> int:
@@ -173,6 +197,15 @@ def main(argv=None) -> int:
     r.add_argument("--force", action="store_true", help="overwrite an existing output file")
     r.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     r.set_defaults(fn=cmd_run)
+    w = sub.add_parser("sweep", help="run a grid of cases as one vmapped, sharded computation (HDF5 + CSV)")
+    w.add_argument("sweep", help="sweep YAML (base config + grid of swept keys)")
+    w.add_argument("-o", "--output", help="output .h5 (default ./<sweep>.h5; the CSV goes next to it)")
+    w.add_argument("--force", action="store_true", help="overwrite an existing output file")
+    w.add_argument("-q", "--quiet", action="store_true")
+    w.add_argument("--coordinator", help="multi-host: HOST:PORT of process 0 (jax.distributed.initialize)")
+    w.add_argument("--num-processes", type=int, default=1, help="multi-host: number of processes")
+    w.add_argument("--process-id", type=int, default=0, help="multi-host: this process's rank")
+    w.set_defaults(fn=cmd_sweep)
     p = sub.add_parser("pack", help="make and save a settled packing")
     p.add_argument("config", nargs="?", default="demo")
     p.add_argument("-o", "--output")
@@ -205,6 +238,12 @@ def main(argv=None) -> int:
     if not getattr(args, "fn", None):
         ap.print_help()
         return 2
+    if args.cmd == "sweep" and (args.num_processes > 1 or args.coordinator):
+        # before anything touches a jax backend (importing the DEM does): every
+        # process joins one global device mesh
+        import jax
+
+        jax.distributed.initialize(args.coordinator, num_processes=args.num_processes, process_id=args.process_id)
     from .config import ConfigError
     from .run import SimulationError
 

@@ -99,12 +99,17 @@ def chunk_fn(dem: DEM, steps_per_series: int, series_per_snap: int, n_snap: int,
     (n_snap, series_per_snap[, B]) ; counts gain a trailing axis of 5.
     Cached per (dem, sizes) so tests and drivers share compiled code.
     """
+    return jax.jit(chunk_body(dem, steps_per_series, series_per_snap, n_snap, batched))
+
+
+def chunk_body(dem: DEM, steps_per_series: int, series_per_snap: int, n_snap: int, batched: bool = False):
+    """The un-jitted chunk of :func:`chunk_fn` (for wrapping in ``shard_map``, see sweep.py)."""
     snap_block = _blocks(dem, steps_per_series, series_per_snap, batched)
 
     def run(state, params):
         return jax.lax.scan(lambda s, _: snap_block(s, params), state, None, length=n_snap)
 
-    return jax.jit(run)
+    return run
 
 
 def advance(dem: DEM, state: State, params, steps_per_series: int, series_per_snap: int, n_snap: int,

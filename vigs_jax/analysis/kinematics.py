@@ -177,3 +177,30 @@ def fluid_power(v, fluid_force, buoyancy):
 __all__ = ["PAPER_PHASES", "angle_correlation", "axis_kinetic_energy", "conditional_pdfs", "cube_statistics",
            "cycle_phase", "fluid_power", "height_binned_pdfs", "kinetic_energy", "pdf", "phase_folded",
            "phase_pdfs", "phase_weights", "polar_kinematics"]
+
+
+def meridional_rotation(x, v):
+    """Best-fit rigid rotation rate of the bed in the meridional (r, Y) plane [rad/s].
+
+    A toroidal convection roll (the paper's mirror rolls on Z = 0, revolved about
+    the axis) is one roll in the (r, Y) half-plane. With r = sqrt(X^2 + Z^2),
+    u_r the radial velocity and centred coordinates r' = r - <r>, y' = y - <y>,
+
+        Omega_m = <r' v_y - y' u_r> / <r'^2 + y'^2>,
+
+    the least-squares angular velocity of a rigid rotation about the bed's
+    centroid. The vibration's common v_y cancels exactly (<r'> = 0), so the
+    cycle average of Omega_m measures the roll alone. Negative: rising at the
+    axis and sinking at the wall (the paper's dry rolls).
+
+    Args:
+      x, v: (..., N, 3) positions [m] and velocities [m/s].
+    Returns:
+      (...,) Omega_m [rad/s].
+    """
+    r = jnp.sqrt(x[..., 0] ** 2 + x[..., 2] ** 2)
+    safe = jnp.where(r > 0, r, 1.0)
+    u_r = jnp.where(r > 0, (x[..., 0] * v[..., 0] + x[..., 2] * v[..., 2]) / safe, 0.0)
+    rp = r - jnp.mean(r, axis=-1, keepdims=True)
+    yp = x[..., 1] - jnp.mean(x[..., 1], axis=-1, keepdims=True)
+    return jnp.mean(rp * v[..., 1] - yp * u_r, axis=-1) / jnp.mean(rp**2 + yp**2, axis=-1)

@@ -1,0 +1,587 @@
+"""Parameter sweeps: a grid of cases run as one vmapped computation, sharded over devices.
+
+A sweep file (YAML)::
+
+    base: demo                       # bundled config name or path (dry or immersed)
+    overrides: {time: {duration: 1}} # optional, applied to every case
+    grid:                            # Cartesian product; the first key varies slowest
+      vibration.amplitude: [0.005, 0.01]
+      vibration.frequency: {from: 30, to: 60, num: 4}
+    batch_size: 16                   # cases per compiled batch (memory); default min(cases, 16)
+    window_from: 0.5                 # start of the summary's averaging window [s] (default: half)
+    store_particles: true            # snapshot arrays with a case axis in the HDF5
+
+Any config key whose change leaves the :class:`~vigs_jax.config.Scene` and the
+output layout alone can be swept (vibration, material, gravity, fluid density
+and viscosity); every case is validated as a full config, so each one meets the
+same limits as a single run (t_c/10, wall height, fluid CFL). A key that would
+change shapes or the code path is refused, naming it.
+
+Execution: a batch of B cases is one ``vmap`` of the driver's chunk, wrapped in
+``shard_map`` over a 1-D mesh of every device of every process (axis ``case``),
+so B must be a multiple of the device count (the last batch is padded with
+copies that are not written). With ``jax.distributed.initialize`` each process
+holds the cases of its own devices; host work (error bits, re-allocation,
+output) uses only process-local shards plus small all-gathers, so one process
+or many run the same code. All cases start from one packing, settled once with
+the first case's material (or ``initial.packing``).
+
+Guards: a neighbour-list overflow in any case re-allocates every case of the
+batch to the same larger capacity and replays the chunk (no case is lost). A
+case that trips a stop guard (non-finite, overlap, escape, fluid CFL) is marked
+failed with the time and cause; the others go on, and its rows stay NaN.
+
+Output: ``OUT.h5`` (datasets with a case axis, filled as chunks complete; the
+file is valid after any error or Ctrl-C) and ``OUT.csv``, one row per case with
+E_TK, the bed's centre-of-mass height and the meridional roll rate.
+"""
+from __future__ import annotations
+
+import copy
+import dataclasses
+import functools
+import itertools
+import math
+import os
+from pathlib import Path
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import yaml
+
+from . import config as _config
+from .config import ConfigError
+
+FORMAT = "vigs-sweep"
+SWEEP_KEYS = ("base", "overrides", "grid", "batch_size", "window_from", "store_particles")
+SUMMARY_COLUMNS = ("etk_mean_J", "etk_norm", "com_height_d", "omega_m", "omega_m_norm")
+SUMMARY_UNITS = {"etk_mean_J": "J", "etk_norm": "1 (E_TK / (m_p a^2 f^2))", "com_height_d": "d above the layer",
+                 "omega_m": "rad/s", "omega_m_norm": "1 (Omega_m / (2 pi f))"}
+
+
+@dataclasses.dataclass(frozen=True)
+class Sweep:
+    """A validated sweep: one :class:`~vigs_jax.config.Config` per case.
+
+    Attributes:
+      keys: swept config keys (dotted); values: (n_cases, len(keys)) floats.
+      configs: the full validated config of each case (same Scene for all).
+      batch_size: cases per compiled batch (rounded up to a multiple of the
+        device count when run); window_from: averaging start [s].
+      store_particles: write (T, n_cases, N, 3) snapshot arrays.
+      raw: the sweep file's mapping (embedded in the output).
+    """
+
+    keys: tuple
+    values: np.ndarray
+    configs: tuple
+    batch_size: int
+    window_from: float
+    store_particles: bool
+    raw: dict
+
+    @property
+    def n_cases(self) -> int:
+        return len(self.configs)
+
+
+def _axis_values(key: str, spec) -> list:
+    if isinstance(spec, dict):
+        if set(spec) != {"from", "to", "num"}:
+            raise ConfigError(f"sweep 'grid.{key}' as a range needs exactly from, to, num; got {sorted(spec)}")
+        num = spec["num"]
+        if isinstance(num, bool) or not isinstance(num, int) or num < 1:
+            raise ConfigError(f"sweep 'grid.{key}.num' = {num!r} is out of range: must be an integer >= 1")
+        spec = np.linspace(float(spec["from"]), float(spec["to"]), num).tolist()
+    if not isinstance(spec, list) or not spec:
+        raise ConfigError(f"sweep 'grid.{key}' = {spec!r} must be a non-empty list or {{from, to, num}}")
+    for v in spec:
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+            raise ConfigError(f"sweep 'grid.{key}' holds {v!r}: every value must be a finite number")
+    return [float(v) for v in spec]
+
+
+def _nested(key: str, value) -> dict:
+    out: Any = value
+    for part in reversed(key.split(".")):
+        out = {part: out}
+    return out
+
+
+def load_sweep(source) -> Sweep:
+    """Parse and validate a sweep (path or mapping); every case is a validated config.
+
+    Touches no jax backend (so precision and ``jax.distributed`` can be set after).
+    """
+    if isinstance(source, (str, Path)):
+        if not Path(source).exists():
+            raise ConfigError(f"sweep file not found: {source}")
+        try:
+            with open(source) as fh:
+                raw = yaml.safe_load(fh) or {}
+        except yaml.YAMLError as e:
+            raise ConfigError(f"sweep file {source} is not valid YAML: {e}") from None
+        base_dir = Path(source).resolve().parent
+    else:
+        raw, base_dir = copy.deepcopy(source), Path.cwd()
+    if not isinstance(raw, dict):
+        raise ConfigError("a sweep file must be a mapping at the top level")
+    for k in raw:
+        if k not in SWEEP_KEYS:
+            raise ConfigError(f"unknown sweep key '{k}' (allowed: {', '.join(SWEEP_KEYS)})")
+    if "base" not in raw or "grid" not in raw:
+        raise ConfigError("a sweep needs 'base' (a config) and 'grid' (the swept keys)")
+    base = raw["base"]
+    if isinstance(base, str):
+        p = Path(base)
+        if not p.is_absolute() and (base_dir / p).exists():
+            p = base_dir / p
+        base_path = str(p) if p.exists() else base
+        with open(_resolve_config(base_path)) as fh:
+            user = yaml.safe_load(fh) or {}
+    elif isinstance(base, dict):
+        user = copy.deepcopy(base)
+    else:
+        raise ConfigError(f"sweep 'base' = {base!r} must be a config name, a path or a mapping")
+    if raw.get("overrides"):
+        if not isinstance(raw["overrides"], dict):
+            raise ConfigError("sweep 'overrides' must be a mapping of config sections")
+        user = _config.deep_update(user, raw["overrides"])
+    grid = raw["grid"]
+    if not isinstance(grid, dict) or not grid:
+        raise ConfigError("sweep 'grid' must be a non-empty mapping of dotted config keys to values")
+    keys = tuple(grid)
+    axes = [_axis_values(k, grid[k]) for k in keys]
+    combos = list(itertools.product(*axes))
+    configs = []
+    for c, vals in enumerate(combos):
+        case = copy.deepcopy(user)
+        for k, v in zip(keys, vals):
+            case = _config.deep_update(case, _nested(k, v))
+        label = ", ".join(f"{k} = {v:g}" for k, v in zip(keys, vals))
+        try:
+            configs.append(_config.from_dict(case))
+        except ConfigError as e:
+            raise ConfigError(f"sweep case {c} ({label}): {e}") from None
+    first = configs[0]
+    for c, cfg in enumerate(configs[1:], 1):
+        _same_layout(first, cfg, keys, c)
+    bs = raw.get("batch_size", min(len(configs), 16))
+    if isinstance(bs, bool) or not isinstance(bs, int) or bs < 1:
+        raise ConfigError(f"sweep 'batch_size' = {bs!r} is out of range: must be an integer >= 1")
+    dur = first.run.duration
+    wf = raw.get("window_from", 0.5 * dur)
+    if isinstance(wf, bool) or not isinstance(wf, (int, float)) or not 0 <= wf < dur:
+        raise ConfigError(f"sweep 'window_from' = {wf!r} is out of range: must be in [0, time.duration = {dur:g})")
+    sp = raw.get("store_particles", True)
+    if not isinstance(sp, bool):
+        raise ConfigError(f"sweep 'store_particles' = {sp!r} must be true or false")
+    return Sweep(keys, np.asarray(combos, float), tuple(configs), bs, float(wf), sp, raw)
+
+
+def _resolve_config(path: str) -> Path:
+    p = Path(path)
+    if not p.exists() and not p.suffix:
+        p = _config.CONFIG_DIR / f"{path}.yaml"
+    if not p.exists():
+        raise ConfigError(f"sweep 'base': config file not found: {path}")
+    return p
+
+
+def _same_layout(a, b, keys, c: int) -> None:
+    """Cases must share shapes, code path and output layout (else they cannot be one batch)."""
+    if a.scene != b.scene:
+        diff = [f.name for f in dataclasses.fields(a.scene) if getattr(a.scene, f.name) != getattr(b.scene, f.name)]
+        raise ConfigError(f"sweep key(s) {', '.join(keys)} change the scene ({', '.join(diff)}) in case {c}: "
+                          f"such keys fix array shapes or the code path and cannot share a batch; "
+                          f"run them as separate sweeps")
+    layout = lambda x: (x.run, x.steps_per_series(), x.series_per_snapshot(), x.snapshots_per_field(),  # noqa: E731
+                        x.raw["time"]["dt"])
+    if layout(a) != layout(b):
+        raise ConfigError(f"sweep key(s) {', '.join(keys)} change the time step or output layout in case {c}; "
+                          f"sweep time.dt and output settings as separate runs")
+
+
+# ---- sharding helpers ---------------------------------------------------------
+
+def case_mesh():
+    """A 1-D mesh over every device of every process, ordered by process (axis 'case')."""
+    from jax.sharding import Mesh
+
+    devs = sorted(jax.devices(), key=lambda d: (d.process_index, d.id))
+    return Mesh(np.array(devs), ("case",))
+
+
+@functools.lru_cache(maxsize=32)
+def sharded_chunk_fn(dem, steps_per_series: int, series_per_snap: int, n_snap: int, mesh):
+    """The driver's batched chunk, ``shard_map``-ped over the mesh's 'case' axis.
+
+    In: (state, params) with a leading case axis. Out: (state, (snaps, series)),
+    snaps (n_snap, B, ...), series (n_snap, series_per_snap, B, ...).
+    """
+    from jax.sharding import PartitionSpec as P
+
+    from .run import chunk_body
+
+    body = chunk_body(dem, steps_per_series, series_per_snap, n_snap, batched=True)
+    f = jax.shard_map(body, mesh=mesh, in_specs=(P("case"), P("case")),
+                      out_specs=(P("case"), (P(None, "case"), P(None, None, "case"))), check_vma=False)
+    return jax.jit(f)
+
+
+def _local(arr, axis: int = 0) -> np.ndarray:
+    """This process's part of a case-sharded array, in case order (numpy)."""
+    if getattr(arr, "is_fully_addressable", True):
+        return np.asarray(arr)
+    shards = sorted(arr.addressable_shards, key=lambda s: s.index[axis].start or 0)
+    seen, parts = set(), []
+    for s in shards:
+        key = s.index[axis].start
+        if key not in seen:  # replicated copies of the same rows appear once
+            seen.add(key)
+            parts.append(np.asarray(s.data))
+    return np.concatenate(parts, axis=axis)
+
+
+def _globalize(tree, mesh):
+    """Process-local trees (leading case axis) -> global arrays sharded over 'case'."""
+    from jax.sharding import NamedSharding
+    from jax.sharding import PartitionSpec as P
+
+    sh = NamedSharding(mesh, P("case"))
+    return jax.tree_util.tree_map(lambda x: jax.make_array_from_process_local_data(sh, np.asarray(x)), tree)
+
+
+def _allgather(x) -> np.ndarray:
+    """Concatenate a process-local array over processes along axis 0 (identity for one)."""
+    if jax.process_count() == 1:
+        return np.asarray(x)
+    from jax.experimental import multihost_utils
+
+    return np.asarray(multihost_utils.process_allgather(np.asarray(x), tiled=True))
+
+
+def _allgather_series(x, axis: int) -> np.ndarray:
+    """All-gather along the case ``axis`` (moved to the front and back)."""
+    return np.moveaxis(_allgather(np.moveaxis(np.asarray(x), axis, 0)), 0, axis)
+
+
+# ---- the run --------------------------------------------------------------------
+
+class SweepResult(dict):
+    """Summary columns (n_cases,) plus 'status' (list of str) and 'path'."""
+
+
+def run_sweep(sweep: Sweep, out_path, progress: bool = True, mesh=None) -> SweepResult:
+    """Run every case of ``sweep`` in batches and write ``out_path`` (.h5) and its .csv.
+
+    Returns the summary (see module docstring). Process 0 writes the files; all
+    processes must call this with the same sweep.
+    """
+    from .dem.model import build
+    from .packing import initial_state
+    from .run import Progress, error_message, stack_states
+
+    mesh = mesh or case_mesh()
+    n_dev, n_proc = mesh.devices.size, jax.process_count()
+    local_devs = sum(d.process_index == jax.process_index() for d in mesh.devices.flat)
+    B = n_dev * -(-sweep.batch_size // n_dev)
+    B_l = B * local_devs // n_dev
+    lo_l = jax.process_index() * B_l          # this process's rows of a batch (mesh is process-ordered)
+    cfg0 = sweep.configs[0]
+    dem = build(cfg0.scene)
+    params_all = [jax.tree_util.tree_map(np.asarray, c.params) for c in sweep.configs]
+    state0 = initial_state(cfg0, dem, jax.tree_util.tree_map(jnp.asarray, params_all[0]), progress=progress)
+    sps, spp = cfg0.steps_per_series(), cfg0.series_per_snapshot()
+    dt = float(cfg0.raw["time"]["dt"])
+    snap_dt = sps * spp * dt
+    n_total = int(round(cfg0.run.duration / snap_dt))
+    k = cfg0.run.chunk_snapshots
+    writer = SweepWriter(out_path, sweep, dem, n_total, spp) if jax.process_index() == 0 else None
+    acc = _Accumulator(sweep, dem)
+    status = ["pending"] * sweep.n_cases
+    try:
+        for b0 in range(0, sweep.n_cases, B):
+            idx = np.minimum(np.arange(b0, b0 + B), sweep.n_cases - 1)     # padded with the last case
+            real = np.arange(b0, b0 + B) < sweep.n_cases
+            mine = idx[lo_l:lo_l + B_l]
+            p_local = jax.tree_util.tree_map(lambda *x: np.stack(x), *[params_all[i] for i in mine])
+            s_local = stack_states([state0] * B_l)
+            # forces of the shared packing with each case's own material
+            s_local = _evaluate_batch(dem)(s_local, jax.tree_util.tree_map(jnp.asarray, p_local))
+            s_local = s_local.set(counts=jnp.zeros_like(s_local.counts))
+            state, params = _globalize(s_local, mesh), _globalize(p_local, mesh)
+            failed = np.zeros(B, bool)
+            for c in idx[real]:
+                status[c] = "running"
+            if writer:
+                writer.set_status(status)
+            bar = Progress(cfg0.run.duration, progress, label=f"batch {b0 // B + 1}/{-(-sweep.n_cases // B)} t")
+            done, t = 0, 0.0
+            while done < n_total:
+                n = min(k, n_total - done)
+                state, snaps, series, newly = _advance(dem, state, params, sps, spp, n, mesh, failed)
+                t_new = t + n * snap_dt
+                for j in np.flatnonzero(newly):
+                    c = int(idx[j])
+                    if real[j]:
+                        status[c] = "failed: " + error_message(int(newly[j]), t_new)
+                failed |= newly.astype(bool)
+                snaps_g = {key: _allgather_series(_local(v, 1), 1) for key, v in snaps.items()
+                           if sweep.store_particles or key in ("pos", "vel", "wall_y")}
+                series_g = {key: _allgather_series(_local(v, 2), 2) for key, v in series.items()}
+                keep = real & ~failed
+                times = t + snap_dt * np.arange(1, n + 1)
+                acc.add(idx[keep], times, {key: v[:, keep] for key, v in snaps_g.items()},
+                        t + sps * dt * np.arange(1, n * spp + 1),
+                        {key: v.reshape((-1,) + v.shape[2:])[:, keep] for key, v in series_g.items()})
+                if writer:
+                    writer.write_chunk(done, idx[keep], keep, snaps_g, series_g)
+                t, done = t_new, done + n
+                bar.update(t)
+            bar.close()
+            for j, c in enumerate(idx):
+                if real[j] and not failed[j]:
+                    status[c] = "done"
+            if writer:
+                writer.set_status(status)
+                writer.write_summary(acc.summary(), status)
+    except BaseException:
+        for c, s in enumerate(status):
+            if s == "running":
+                status[c] = "interrupted"
+        if writer:
+            writer.set_status(status)
+            writer.write_summary(acc.summary(), status)
+        raise
+    finally:
+        if writer:
+            writer.close()
+    out = SweepResult(acc.summary())
+    out["status"], out["path"] = status, str(out_path)
+    return out
+
+
+@functools.lru_cache(maxsize=8)
+def _evaluate_batch(dem):
+    return jax.jit(jax.vmap(dem.evaluate))
+
+
+def _advance(dem, state, params, sps, spp, n, mesh, failed):
+    """One chunk of the batch with overflow replay; returns (state, snaps, series, new_failures).
+
+    new_failures: (B,) error codes of cases that tripped a stop guard in this
+    chunk (0 elsewhere); those cases are put back to the chunk's start state.
+    """
+    from .dem.model import ERR_ANY_OVERFLOW
+    from .run import ERR_STOP, SimulationError
+
+    fn = sharded_chunk_fn(dem, sps, spp, n, mesh)
+    for _ in range(8):
+        new, (snaps, series) = fn(state, params)
+        codes = _allgather(_local(new.error))
+        stop = np.where((codes & ERR_STOP) != 0, codes & ERR_STOP, 0)
+        stop[failed] = 0
+        healthy = ~failed & (stop == 0)
+        over = int(np.bitwise_or.reduce(codes[healthy] & ERR_ANY_OVERFLOW)) if healthy.any() else 0
+        if not over:
+            if (stop != 0).any() or failed.any():
+                new = _restore(new, state, ~healthy, mesh)
+            return new, snaps, series, stop
+        state = _reallocate(dem, state, params, over, mesh)
+    raise SimulationError("neighbour list kept overflowing after re-allocation in a sweep batch; raise "
+                          "scene.neighbor.capacity_multiplier")
+
+
+def _restore(new, old, mask, mesh):
+    """Cases in ``mask`` (global (B,)) take their state from ``old``, error bits cleared."""
+    lo, n_l = _local_slice(mask.shape[0], mesh)
+    m = mask[lo:lo + n_l]
+    pick = lambda a, b: np.where(m.reshape((-1,) + (1,) * (a.ndim - 1)), b, a)  # noqa: E731
+    local = jax.tree_util.tree_map(lambda a, b: pick(_local(a), _local(b)), new, old)
+    local = local.set(error=np.where(m, 0, local.error).astype(np.int32))
+    return _globalize(local, mesh)
+
+
+def _local_slice(B: int, mesh):
+    local_devs = sum(d.process_index == jax.process_index() for d in mesh.devices.flat)
+    n_l = B * local_devs // mesh.devices.size
+    return jax.process_index() * n_l, n_l
+
+
+def _reallocate(dem, state, params, which: int, mesh):
+    """Grow the overflowed buffers of every case to one common capacity (all processes agree)."""
+    from .dem.model import Capacities
+    from .run import reallocate, stack_states
+
+    local_s = jax.tree_util.tree_map(lambda a: jnp.asarray(_local(a)), state)
+    local_p = jax.tree_util.tree_map(lambda a: jnp.asarray(_local(a)), params)
+    grown = reallocate(dem, local_s, local_p, batched=True, which=which)
+    caps = np.array([[-1 if c is None else c for c in dem.capacities(grown)]])
+    target = _allgather(caps).max(axis=0)
+    target = Capacities(*(None if c < 0 else int(c) for c in target))
+    if dem.capacities(grown) != target:
+        members = [jax.tree_util.tree_map(lambda a: a[b], (local_s, local_p)) for b in range(local_s.pos.shape[0])]
+        grown = stack_states([dem.resize(s, p, target) for s, p in members])
+    return _globalize(grown, mesh)
+
+
+# ---- summary ----------------------------------------------------------------------
+
+class _Accumulator:
+    """Running window means of the summary observables, per case."""
+
+    def __init__(self, sweep: Sweep, dem):
+        from .dem.model import sphere_mass
+
+        n = sweep.n_cases
+        self.sweep, self.t0 = sweep, sweep.window_from
+        self.y0 = dem.scene.wall_height if dem.scene.wall_layer else 0.0
+        self.d = dem.scene.diameter
+        self.sums = {k: np.zeros(n) for k in ("ke", "y", "om")}
+        self.cnt = {k: np.zeros(n) for k in ("ke", "snap")}
+        self.amp = np.array([float(c.params.amplitude) for c in sweep.configs])
+        self.freq = np.array([float(c.params.frequency) for c in sweep.configs])
+        self.mass = np.array([float(sphere_mass(c.params.density, dem.scene.radius)) for c in sweep.configs])
+
+    def add(self, cases, times, snaps, s_times, series):
+        from .analysis.kinematics import meridional_rotation
+
+        if len(cases) == 0:
+            return
+        w = times > self.t0
+        if w.any():
+            pos, vel = snaps["pos"][w], snaps["vel"][w]            # (T, b, N, 3)
+            om = np.asarray(meridional_rotation(pos, vel))         # (T, b)
+            np.add.at(self.sums["om"], cases, om.sum(0))
+            np.add.at(self.sums["y"], cases, pos[..., 1].mean(-1).sum(0))
+            np.add.at(self.cnt["snap"], cases, w.sum())
+        ws = s_times > self.t0
+        if ws.any():
+            np.add.at(self.sums["ke"], cases, series["ke"][ws].sum(0))
+            np.add.at(self.cnt["ke"], cases, ws.sum())
+
+    def summary(self) -> dict:
+        with np.errstate(invalid="ignore", divide="ignore"):
+            ke = self.sums["ke"] / self.cnt["ke"]
+            om = self.sums["om"] / self.cnt["snap"]
+            norm = self.mass * self.amp**2 * self.freq**2
+            return {"etk_mean_J": ke, "etk_norm": ke / np.where(norm > 0, norm, np.nan),
+                    "com_height_d": (self.sums["y"] / self.cnt["snap"] - self.y0) / self.d,
+                    "omega_m": om, "omega_m_norm": om / np.where(self.freq > 0, 2 * np.pi * self.freq, np.nan)}
+
+
+# ---- output -------------------------------------------------------------------------
+
+class SweepWriter:
+    """The sweep's HDF5 file (datasets with a case axis, NaN until written) and CSV."""
+
+    def __init__(self, path, sweep: Sweep, dem, n_snap: int, spp: int):
+        import h5py
+
+        from . import __version__
+
+        self.path, self.sweep = str(path), sweep
+        self.dtype = np.dtype(sweep.configs[0].scene.dtype)   # stored in the run's precision
+        self.csv = str(Path(self.path).with_suffix(".csv"))
+        f = self.f = h5py.File(self.path, "w")
+        f.attrs["format"], f.attrs["version"] = FORMAT, __version__
+        f.attrs["sweep"] = yaml.safe_dump(sweep.raw, sort_keys=False)
+        f.attrs["config"] = sweep.configs[0].to_yaml()
+        n, N = sweep.n_cases, dem.scene.n_particles
+        c = f.create_group("cases")
+        for j, key in enumerate(sweep.keys):
+            c.create_dataset(key, data=sweep.values[:, j])
+        c.create_dataset("config", data=[cfg.to_yaml() for cfg in sweep.configs], dtype=h5py.string_dtype())
+        self.status = c.create_dataset("status", shape=(n,), dtype=h5py.string_dtype())
+        cfg0 = sweep.configs[0]
+        sps, dt = cfg0.steps_per_series(), float(cfg0.raw["time"]["dt"])
+        snap_dt = sps * spp * dt
+        self.spp = spp
+        s = f.create_group("series")
+        s.create_dataset("time", data=sps * dt * np.arange(1, n_snap * spp + 1))
+        self.series = {}
+        p = f.create_group("particles")
+        p.create_dataset("time", data=snap_dt * np.arange(1, n_snap + 1))
+        self.parts = {}
+        self.n_snap, self.N, self.n = n_snap, N, n
+        g = f.create_group("summary")
+        for k in SUMMARY_COLUMNS:
+            g.create_dataset(k, shape=(n,), dtype="f8", fillvalue=np.nan).attrs["units"] = SUMMARY_UNITS[k]
+        f.flush()
+
+    def _dataset(self, group: str, name: str, length: int, tail: tuple):
+        store = self.series if group == "series" else self.parts
+        if name not in store:
+            chunks = (min(length, 64), 1) + tuple(tail)
+            store[name] = self.f[group].create_dataset(name, shape=(length, self.n) + tuple(tail), dtype=self.dtype,
+                                                       chunks=chunks, fillvalue=np.nan)
+        return store[name]
+
+    def write_chunk(self, done: int, cases, keep, snaps: dict, series: dict) -> None:
+        """Write the rows of one chunk for the kept (real, healthy) cases (sorted indices)."""
+        if len(cases) == 0:
+            return
+        order = np.argsort(cases)
+        cases = np.asarray(cases)[order]
+        n = next(iter(snaps.values())).shape[0]
+        names = {"pos": "position", "vel": "velocity", "omega": "angular_velocity", "force": "force",
+                 "wall_y": "wall_displacement", "fluid_force": "fluid_force", "fluid_torque": "fluid_torque"}
+        if self.sweep.store_particles:
+            for key, v in snaps.items():
+                v = np.asarray(v)[:, keep][:, order]
+                ds = self._dataset("particles", names.get(key, key), self.n_snap, v.shape[2:])
+                _put(ds, slice(done, done + n), cases, v)
+        s_names = {"ke": "kinetic_energy", "ke_rot": "rotational_energy", "counts": "new_contacts",
+                   "fluid_ke": "fluid_kinetic_energy", "cfl": "cfl"}
+        for key, v in series.items():
+            v = np.asarray(v)
+            v = v.reshape((-1,) + v.shape[2:])[:, keep][:, order]
+            ds = self._dataset("series", s_names.get(key, key), self.n_snap * self.spp, v.shape[2:])
+            _put(ds, slice(done * self.spp, done * self.spp + v.shape[0]), cases, v)
+        self.f.flush()
+
+    def set_status(self, status) -> None:
+        self.status[:] = status
+        self.f.flush()
+
+    def write_summary(self, summary: dict, status) -> None:
+        for k in SUMMARY_COLUMNS:
+            self.f["summary"][k][:] = summary[k]
+        self.f.flush()
+        tmp = self.csv + ".tmp"
+        with open(tmp, "w") as fh:
+            fh.write(",".join(("case",) + self.sweep.keys + SUMMARY_COLUMNS + ("status",)) + "\n")
+            for c in range(self.n):
+                vals = [f"{v:.6g}" for v in self.sweep.values[c]] + [f"{summary[k][c]:.6g}" for k in SUMMARY_COLUMNS]
+                fh.write(",".join([str(c)] + vals + ['"' + status[c].replace('"', "'") + '"']) + "\n")
+        os.replace(tmp, self.csv)
+
+    def close(self) -> None:
+        if self.f:
+            self.f.close()
+            self.f = None
+
+
+def _put(ds, rows: slice, cases, values) -> None:
+    """ds[rows, cases] = values, in contiguous runs of cases (h5py needs increasing indices)."""
+    start = 0
+    for j in range(1, len(cases) + 1):
+        if j == len(cases) or cases[j] != cases[j - 1] + 1:
+            ds[rows, int(cases[start]):int(cases[j - 1]) + 1] = values[:, start:j]
+            start = j
+
+
+def read_summary(path) -> dict:
+    """The summary columns, swept values and status of a sweep file (numpy)."""
+    import h5py
+
+    with h5py.File(path, "r") as f:
+        if f.attrs.get("format") != FORMAT:
+            raise ValueError(f"{path}: not a vigs sweep file (format {f.attrs.get('format')!r})")
+        out = {k: f["summary"][k][()] for k in SUMMARY_COLUMNS}
+        out.update({k: f["cases"][k][()] for k in f["cases"] if k not in ("config", "status")})
+        out["status"] = [s.decode() if isinstance(s, bytes) else s for s in f["cases/status"][()]]
+    return out
