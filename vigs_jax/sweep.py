@@ -100,7 +100,7 @@ def _axis_values(key: str, spec) -> list:
     for v in spec:
         if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
             raise ConfigError(f"sweep 'grid.{key}' holds {v!r}: every value must be a finite number")
-    return [float(v) for v in spec]
+    return list(spec)   # ints stay ints (integer config keys reject floats)
 
 
 def _nested(key: str, value) -> dict:
@@ -366,7 +366,19 @@ def run_sweep(sweep: Sweep, out_path, progress: bool = True, mesh=None) -> Sweep
 
 @functools.lru_cache(maxsize=8)
 def _evaluate_batch(dem):
-    return jax.jit(jax.vmap(dem.evaluate))
+    """Each case's forces at the shared packing under its own parameters.
+
+    Contact histories restart from zero, as in ``init_state`` (evaluating on top of
+    the settled histories would add the layer's first tangential increment twice).
+    """
+    def one(s, p):
+        zero = lambda a: None if a is None else jnp.zeros_like(a)  # noqa: E731
+        s = s.set(pair_shear=zero(s.pair_shear), pair_roll=zero(s.pair_roll), wall_shear=zero(s.wall_shear),
+                  wall_roll=zero(s.wall_roll), pair_touch=jnp.zeros_like(s.pair_touch),
+                  wall_touch=jnp.zeros_like(s.wall_touch))
+        return dem.evaluate(s, p)
+
+    return jax.jit(jax.vmap(one))
 
 
 def _advance(dem, state, params, sps, spp, n, mesh, failed):
@@ -379,13 +391,16 @@ def _advance(dem, state, params, sps, spp, n, mesh, failed):
     from .run import ERR_STOP, SimulationError
 
     fn = sharded_chunk_fn(dem, sps, spp, n, mesh)
-    for _ in range(8):
+    for attempt in range(8):
         new, (snaps, series) = fn(state, params)
         codes = _allgather(_local(new.error))
-        stop = np.where((codes & ERR_STOP) != 0, codes & ERR_STOP, 0)
+        stop = codes & ERR_STOP
         stop[failed] = 0
-        healthy = ~failed & (stop == 0)
+        # An overflow drops contacts, which can look like an overlap: a stop bit
+        # counts only once the chunk has been replayed with larger buffers.
+        healthy = ~failed & ((stop == 0) | (attempt == 0))
         over = int(np.bitwise_or.reduce(codes[healthy] & ERR_ANY_OVERFLOW)) if healthy.any() else 0
+        healthy &= stop == 0
         if not over:
             if (stop != 0).any() or failed.any():
                 new = _restore(new, state, ~healthy, mesh)

@@ -61,10 +61,11 @@ def segment_inside(rel, h, radius):
     b = 2.0 * (rel[..., 0:1] * h[:, 0] + rel[..., 1:2] * h[:, 1] + rel[..., 2:3] * h[:, 2])
     c = jnp.sum(rel * rel, axis=-1, keepdims=True) - radius**2
     disc = b * b - 4.0 * a * c
-    root = jnp.sqrt(jnp.maximum(disc, 0.0))
+    hit = disc > 0
+    root = jnp.sqrt(jnp.where(hit, disc, 1.0))   # double where: finite reverse-mode gradients at disc <= 0
     t1 = (-b - root) / (2.0 * a)
     t2 = (-b + root) / (2.0 * a)
-    return jnp.where(disc > 0, jnp.clip(jnp.minimum(t2, 1.0) - jnp.maximum(t1, 0.0), 0.0, 1.0), 0.0)
+    return jnp.where(hit, jnp.clip(jnp.minimum(t2, 1.0) - jnp.maximum(t1, 0.0), 0.0, 1.0), 0.0)
 
 
 def cover(grid: Grid, centers, radius: float) -> Cover:
@@ -151,7 +152,8 @@ def correction_coefficients(grid: Grid, s_cells, a_cells, b_cells, s_wall=None):
         x1, x2 = (_coord(grid, ax, c, s_cells.dtype) for ax in (c1, c2))
         rig = a + face_avg(b_cells[..., c1]) * x2 - face_avg(b_cells[..., c2]) * x1
         total = sp + sw
-        scale = jnp.where(total > 1.0, 1.0 / jnp.maximum(total, 1e-30), 1.0)
+        over = total > 1.0
+        scale = jnp.where(over, 1.0 / jnp.where(over, total, 1.0), 1.0)
         out.append((jnp.minimum(total, 1.0), scale * rig))
     return tuple(out)
 

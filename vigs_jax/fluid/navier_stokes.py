@@ -28,7 +28,9 @@ CFL_CAP = 0.5  # TVD bound of forward Euler with a MUSCL-type limiter
 def _van_leer(dm, dp):
     """Van Leer's harmonic-mean slope of two one-sided differences (0 at extrema)."""
     adm, adp = jnp.abs(dm), jnp.abs(dp)
-    return (dm * adp + adm * dp) / jnp.maximum(adm + adp, 1e-30)
+    den = adm + adp
+    # where, not maximum(den, eps): a masked branch keeps reverse-mode gradients finite
+    return jnp.where(den > 0, (dm * adp + adm * dp) / jnp.where(den > 0, den, 1.0), 0.0)
 
 
 def _upwind_face(phi, axis, periodic, kind, vel, o=0):

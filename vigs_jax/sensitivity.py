@@ -1,0 +1,193 @@
+"""Sensitivities d(observable)/d(parameter) through a DEM or coupled DEM-fluid run.
+
+The observable is a time average over ``n_steps`` steps of a per-step quantity
+(:data:`OBSERVABLES`): E_TK, the bed's centre-of-mass height, or the mean
+hydrodynamic force on the spheres (immersed scenes). Any field of
+:class:`~vigs_jax.config.Params` can be differentiated: amplitude, frequency,
+restitution, friction, fluid_density, viscosity, ...
+
+Memory is bounded by checkpointing: the run is a ``lax.scan`` over chunks of
+``checkpoint_every`` steps, each chunk wrapped in ``jax.checkpoint``, so reverse
+mode stores one state per chunk and re-runs one chunk at a time on the way back:
+memory ~ (n_steps / k + k) states instead of n_steps (k ~ sqrt(n_steps) is the
+optimum; measured in BENCHMARKS.md). Forward mode (``jax.jvp``) needs no storage
+and costs one tangent per parameter.
+
+The dynamics are chaotic: the gradient of a finite-horizon average grows
+exponentially with the horizon and its spread over nearby initial packings
+grows with it (docs/sensitivity.md measures both). For long-time averages use
+:func:`ensemble_sensitivity`: the mean of short-horizon gradients started from
+many states along the attractor (Lea, Allen & Haine 2000), with its standard
+error.
+
+The contact law has kinks (contact onset, Coulomb sliding): a gradient is the
+derivative of the trajectory's smooth branch, which matches finite differences
+only with steps small enough to cross no onset (tests use 1e-7 relative).
+"""
+from __future__ import annotations
+
+import functools
+from typing import Callable, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+
+def _etk(dem, s, p):
+    return dem.kinetic_energy(s, p)
+
+
+def _com_height(dem, s, p):
+    return jnp.mean(s.pos[:, 1])
+
+
+def _hydro_force(dem, s, p):
+    if s.hydro is None:
+        raise ValueError("observable 'hydro_force' needs an immersed scene (fluid.enabled: true)")
+    return jnp.mean(s.hydro.force[:, 1])
+
+
+OBSERVABLES: dict[str, Callable] = {
+    "etk": _etk,                  # E_TK = sum 1/2 m |v|^2 [J]
+    "com_height": _com_height,    # mean sphere height y [m]
+    "hydro_force": _hydro_force,  # mean vertical hydrodynamic (stress) force per sphere [N]
+}
+
+
+class Sensitivity(NamedTuple):
+    """value: the time-averaged observable; grad: {param name: d value / d param};
+    error: the run's error bits (0 = clean; see dem.model.ERROR_TEXT)."""
+
+    value: float
+    grad: dict
+    error: int
+
+
+def time_average(dem, observable: str | Callable, n_steps: int, checkpoint_every: int | None = None):
+    """``f(state, params) -> (mean over the n_steps steps of the observable, final state)``.
+
+    Pure, jit/grad/jvp/vmap-able. Each chunk of ``checkpoint_every`` steps
+    (default ~sqrt(n_steps), must divide ``n_steps``) is a ``jax.checkpoint``.
+    """
+    obs = OBSERVABLES[observable] if isinstance(observable, str) else observable
+    k = checkpoint_every or _default_chunk(n_steps)
+    if k < 1 or n_steps % k:
+        raise ValueError(f"checkpoint_every = {k} must be >= 1 and divide n_steps = {n_steps}")
+
+    def run(state, params):
+        @jax.checkpoint
+        def chunk(carry, _):
+            def body(_, c):
+                s, acc = c
+                s = dem.step(s, params)
+                return s, acc + obs(dem, s, params)
+            return jax.lax.fori_loop(0, k, body, carry), None
+
+        zero = jnp.zeros((), state.pos.dtype)
+        (final, acc), _ = jax.lax.scan(chunk, (state, zero), None, length=n_steps // k)
+        return acc / n_steps, final
+
+    return run
+
+
+def _default_chunk(n: int) -> int:
+    k = max(1, int(round(np.sqrt(n))))
+    while n % k:
+        k -= 1
+    return k
+
+
+@functools.lru_cache(maxsize=32)
+def _compiled(dem, observable, n_steps: int, k: int, wrt: tuple, mode: str):
+    def value(theta, state, params):
+        out, final = time_average(dem, observable, n_steps, k)(state, params.replace(**theta))
+        return out, final.error
+
+    if mode == "reverse":
+        g = jax.value_and_grad(value, has_aux=True)
+        return jax.jit(lambda th, s, p: g(th, s, p))
+    if mode == "forward":
+        def fwd(theta, state, params):
+            out, err = value(theta, state, params)
+            grads = {}
+            for name in wrt:
+                tangent = {n: jnp.zeros_like(v) if n != name else jnp.ones_like(v) for n, v in theta.items()}
+                _, dv = jax.jvp(lambda t: value(t, state, params)[0], (theta,), (tangent,))
+                grads[name] = dv
+            return (out, err), grads
+        return jax.jit(fwd)
+    if mode == "value":
+        return jax.jit(value)
+    raise ValueError(f"mode = {mode!r} must be 'reverse', 'forward' or 'value'")
+
+
+def sensitivity(dem, state, params, wrt=("amplitude",), observable: str = "etk", n_steps: int = 1000,
+                checkpoint_every: int | None = None, mode: str = "reverse", max_reallocations: int = 4) -> Sensitivity:
+    """d(time-averaged observable)/d(params[wrt]) over ``n_steps`` steps from ``state``.
+
+    Args:
+      dem, state, params: a built scene (``dem.model.build``), its state and
+        :class:`~vigs_jax.config.Params` (jax arrays).
+      wrt: names of Params fields (scalars) to differentiate.
+      observable: a key of :data:`OBSERVABLES` (or a callable (dem, s, p) -> scalar).
+      n_steps: horizon in DEM steps; checkpoint_every: chunk length (divides n_steps).
+      mode: 'reverse' (one backward pass for all parameters) or 'forward' (one
+        jvp per parameter, no stored trajectory).
+    Returns:
+      :class:`Sensitivity`. A neighbour-list overflow re-allocates the buffers
+      and repeats the computation; any other error bit is returned, not hidden.
+    """
+    from .dem.model import ERR_ANY_OVERFLOW
+
+    bad = [n for n in wrt if n not in params._fields]
+    if bad:
+        raise ValueError(f"wrt names {bad} are not Params fields (allowed: {', '.join(params._fields)})")
+    if isinstance(observable, str) and observable not in OBSERVABLES:
+        raise ValueError(f"observable = {observable!r} is not one of {sorted(OBSERVABLES)}")
+    if observable == "hydro_force" and state.hydro is None:
+        raise ValueError("observable 'hydro_force' needs an immersed scene (fluid.enabled: true)")
+    k = checkpoint_every or _default_chunk(n_steps)
+    if k < 1 or n_steps % k:
+        raise ValueError(f"checkpoint_every = {k} must be >= 1 and divide n_steps = {n_steps}")
+    theta = {n: jnp.asarray(getattr(params, n)) for n in wrt}
+    fn = _compiled(dem, observable, n_steps, k, tuple(wrt), mode)
+    for _ in range(max_reallocations + 1):
+        (val, err), grads = fn(theta, state, params)
+        err = int(err)
+        if not err & ERR_ANY_OVERFLOW:
+            return Sensitivity(float(val), {n: float(grads[n]) for n in wrt}, err)
+        state = dem.reallocate(state, params, which=err & ERR_ANY_OVERFLOW)
+    raise RuntimeError("neighbour list kept overflowing in sensitivity(); raise scene.neighbor.capacity_multiplier")
+
+
+def ensemble_sensitivity(dem, states, params, wrt=("amplitude",), observable: str = "etk", n_steps: int = 1000,
+                         checkpoint_every: int | None = None) -> dict:
+    """Ensemble estimator of d<observable>/d(param) for long-time averages.
+
+    ``states``: a batch (leading axis M, e.g. ``run.stack_states`` of snapshots
+    of one trajectory spaced by more than the decorrelation time) of starting
+    states on the attractor. Each member's reverse-mode gradient over the short
+    horizon ``n_steps`` is computed (vmapped); returns {'mean': {name: ...},
+    'stderr': {...}, 'samples': {name: (M,)}, 'value': mean observable,
+    'errors': (M,) error bits}.
+    """
+    k = checkpoint_every or _default_chunk(n_steps)
+    theta = {n: jnp.asarray(getattr(params, n)) for n in wrt}
+    fn = _ensemble_fn(dem, observable, n_steps, k)
+    (vals, errs), grads = fn(theta, states, params)
+    m = vals.shape[0]
+    samples = {n: np.asarray(grads[n]) for n in wrt}
+    return {"mean": {n: float(samples[n].mean()) for n in wrt},
+            "stderr": {n: float(samples[n].std(ddof=1) / np.sqrt(m)) if m > 1 else float("nan") for n in wrt},
+            "samples": samples, "value": float(np.mean(vals)), "errors": np.asarray(errs)}
+
+
+@functools.lru_cache(maxsize=16)
+def _ensemble_fn(dem, observable, n_steps: int, k: int):
+    def value(theta, state, params):
+        out, final = time_average(dem, observable, n_steps, k)(state, params.replace(**theta))
+        return out, final.error
+
+    g = jax.value_and_grad(value, has_aux=True)
+    return jax.jit(jax.vmap(g, in_axes=(None, 0, None)))
