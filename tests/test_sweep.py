@@ -152,3 +152,24 @@ def test_bad_sweeps_name_the_key(packing):
     d["grid"] = {"material.restitution": [0.5, 1.5]}
     with pytest.raises(ConfigError, match=r"case 1 \(material.restitution = 1.5\)"):
         load_sweep(d)
+
+
+@pytest.mark.slow
+def test_two_processes_equal_one(swept, packing, tmp_path):
+    """jax.distributed on this machine: 2 processes x 2 CPU devices, one global mesh of 4."""
+    sw, out, _ = swept
+    path = tmp_path / "mp.yaml"
+    path.write_text(yaml.safe_dump(_sweep_dict(packing, batch_size=4), sort_keys=False))
+    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=2")
+    port = 20000 + os.getpid() % 20000
+    procs = [subprocess.Popen([sys.executable, "-m", "vigs_jax.cli", "sweep", str(path), "-o",
+                               str(tmp_path / "mp.h5"), "-q", "--coordinator", f"localhost:{port}",
+                               "--num-processes", "2", "--process-id", str(r)], env=env,
+                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True) for r in (0, 1)]
+    errs = [p.communicate(timeout=900)[1] for p in procs]
+    assert all(p.returncode == 0 for p in procs), errs[0][-2000:] + errs[1][-2000:]
+    assert "on 4 device(s), 2 process(es)" in errs[0]
+    with h5py.File(out, "r") as a, h5py.File(tmp_path / "mp.h5", "r") as b:
+        for k, tol in (("particles/position", 1e-11), ("series/kinetic_energy", 1e-10)):
+            np.testing.assert_allclose(b[k][()], a[k][()], rtol=0, atol=tol)
+        assert [s.decode() for s in b["cases/status"][()]] == ["done"] * 4

@@ -7,6 +7,8 @@ A sweep file (YAML)::
     grid:                            # Cartesian product; the first key varies slowest
       vibration.amplitude: [0.005, 0.01]
       vibration.frequency: {from: 30, to: 60, num: 4}
+    # or, instead of grid, explicit cases with the same keys:
+    # cases: [{vibration.frequency: 25, vibration.amplitude: 0.004}, ...]
     batch_size: 16                   # cases per compiled batch (memory); default min(cases, 16)
     window_from: 0.5                 # start of the summary's averaging window [s] (default: half)
     store_particles: true            # snapshot arrays with a case axis in the HDF5
@@ -55,7 +57,7 @@ from . import config as _config
 from .config import ConfigError
 
 FORMAT = "vigs-sweep"
-SWEEP_KEYS = ("base", "overrides", "grid", "batch_size", "window_from", "store_particles")
+SWEEP_KEYS = ("base", "overrides", "grid", "cases", "batch_size", "window_from", "store_particles")
 SUMMARY_COLUMNS = ("etk_mean_J", "etk_norm", "com_height_d", "omega_m", "omega_m_norm")
 SUMMARY_UNITS = {"etk_mean_J": "J", "etk_norm": "1 (E_TK / (m_p a^2 f^2))", "com_height_d": "d above the layer",
                  "omega_m": "rad/s", "omega_m_norm": "1 (Omega_m / (2 pi f))"}
@@ -103,6 +105,17 @@ def _axis_values(key: str, spec) -> list:
     return list(spec)   # ints stay ints (integer config keys reject floats)
 
 
+def _case_list(cases):
+    """Explicit cases: [{key: value, ...}, ...], every case with the same keys."""
+    if not isinstance(cases, list) or not cases or not all(isinstance(c, dict) and c for c in cases):
+        raise ConfigError("sweep 'cases' must be a non-empty list of non-empty mappings {dotted key: value}")
+    keys = tuple(cases[0])
+    for j, c in enumerate(cases):
+        if tuple(c) != keys:
+            raise ConfigError(f"sweep 'cases[{j}]' has keys {sorted(c)}; every case needs {list(keys)}")
+    return keys, [tuple(_axis_values(f"cases[{j}].{k}", [c[k]])[0] for k in keys) for j, c in enumerate(cases)]
+
+
 def _nested(key: str, value) -> dict:
     out: Any = value
     for part in reversed(key.split(".")):
@@ -131,8 +144,9 @@ def load_sweep(source) -> Sweep:
     for k in raw:
         if k not in SWEEP_KEYS:
             raise ConfigError(f"unknown sweep key '{k}' (allowed: {', '.join(SWEEP_KEYS)})")
-    if "base" not in raw or "grid" not in raw:
-        raise ConfigError("a sweep needs 'base' (a config) and 'grid' (the swept keys)")
+    if "base" not in raw or ("grid" in raw) == ("cases" in raw):
+        raise ConfigError("a sweep needs 'base' (a config) and one of 'grid' (a product of axes) or "
+                          "'cases' (a list of mappings with the same keys)")
     base = raw["base"]
     if isinstance(base, str):
         p = Path(base)
@@ -149,12 +163,15 @@ def load_sweep(source) -> Sweep:
         if not isinstance(raw["overrides"], dict):
             raise ConfigError("sweep 'overrides' must be a mapping of config sections")
         user = _config.deep_update(user, raw["overrides"])
-    grid = raw["grid"]
-    if not isinstance(grid, dict) or not grid:
-        raise ConfigError("sweep 'grid' must be a non-empty mapping of dotted config keys to values")
-    keys = tuple(grid)
-    axes = [_axis_values(k, grid[k]) for k in keys]
-    combos = list(itertools.product(*axes))
+    if "grid" in raw:
+        grid = raw["grid"]
+        if not isinstance(grid, dict) or not grid:
+            raise ConfigError("sweep 'grid' must be a non-empty mapping of dotted config keys to values")
+        keys = tuple(grid)
+        axes = [_axis_values(k, grid[k]) for k in keys]
+        combos = list(itertools.product(*axes))
+    else:
+        keys, combos = _case_list(raw["cases"])
     configs = []
     for c, vals in enumerate(combos):
         case = copy.deepcopy(user)

@@ -1,0 +1,230 @@
+"""The measured speed/accuracy map (issue 5, item 3) -> docs/speed_accuracy.{json,md}.
+
+Each point is one run of a reduced scene from one shared packing; it reports the
+wall time of the vibrating part, and the error against the finest reference of
+its family:
+  * sum |dP| of the log10-binned PDFs of E_K and of ||F|| (contact + fluid +
+    buoyancy + gravity) over the analysis window, as the paper's Fig. 3;
+  * the relative error of the window's mean E_TK.
+A *noise floor* is measured too: the reference settings from a packing perturbed by
+1e-6 d, so that the trajectories decorrelate (the bed is chaotic). An error below
+the floor is not distinguishable from the reference.
+
+Families:
+  dry (configs/demo.yaml, 300 spheres, 1 s, window 0.5-1 s): DEM dt from t_c/10 to
+    t_c/50 (reference t_c/50), and float64 against float32 at the default dt.
+  immersed (configs/demo_vigs.yaml, d/4 unless varied, 0.3 s, window 0.1-0.3 s):
+    grid d/3 .. d/8 (reference d/8; --fine 10 adds d/10), coupling interval 5 .. 30
+    at d/4 (reference 5), float64 at d/4.
+The Voronoi lattice and VWGI candidate-h rows come from docs/analysis_accuracy.json
+and docs/analysis_baselines.json (validation/analysis_accuracy.py).
+
+    python validation/speed_accuracy.py [--outdir /work/runs/speed] [--only dry immersed]
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import sys
+import time
+
+sys.path.insert(0, os.path.dirname(__file__))
+
+
+def _run(name, cfg_name, over, path, packing):
+    """Run (or reuse) one point in its own process (precision is per process); returns its record."""
+    import subprocess
+
+    import h5py
+
+    over = json.loads(json.dumps(over))
+    over.setdefault("initial", {})["packing"] = packing
+    if not _done(path):
+        r = subprocess.run([sys.executable, __file__, "--point", name, cfg_name, json.dumps(over), path],
+                           capture_output=True, text=True)
+        if r.returncode:
+            raise RuntimeError(f"point {name} failed:\n{r.stderr[-3000:]}")
+    with h5py.File(path, "r") as f:
+        meta = json.loads(f.attrs["speed_accuracy"])
+    print(json.dumps(meta), flush=True)
+    return meta
+
+
+def _done(path) -> bool:
+    import h5py
+
+    if not os.path.exists(path):
+        return False
+    try:
+        with h5py.File(path, "r") as f:
+            return json.loads(f.attrs.get("speed_accuracy", "{}")).get("done", False)
+    except OSError:
+        return False
+
+
+def _point(name, cfg_name, over_json, path) -> None:
+    """Child: one run, timed; its record goes into the file's attributes."""
+    import h5py
+
+    import vigs_jax  # noqa: F401
+    from vigs_jax import config
+    from vigs_jax._platform import set_precision
+
+    cfg = config.load(cfg_name, json.loads(over_json))
+    set_precision(cfg.scene.dtype)
+    from vigs_jax import run
+
+    t = time.perf_counter()
+    res = run.simulate(cfg, path, progress=False)
+    meta = {"name": name, "path": path, "wall_s": time.perf_counter() - t, "vibrating_wall_s": res.wall_seconds,
+            "sim_s": res.t, "dt": float(cfg.params.dt), "precision": cfg.scene.dtype, "done": True}
+    if cfg.scene.fluid is not None:
+        meta["grid"] = list(cfg.scene.fluid.shape)
+        meta["coupling_interval"] = cfg.scene.fluid.coupling_interval
+    with h5py.File(path, "a") as f:
+        f.attrs["speed_accuracy"] = json.dumps(meta)
+
+
+def _errors(path, ref, t0, t1):
+    import h5py
+    import numpy as np
+    from mesh_independence import pdfs
+
+    bins_ek, bins_f = np.arange(-9.0, 0.01, 0.1), np.arange(-5.0, 2.01, 0.1)
+    p, q = pdfs(path, t0, t1, bins_ek, bins_f), pdfs(ref, t0, t1, bins_ek, bins_f)
+
+    def etk(x):
+        with h5py.File(x, "r") as f:
+            ts, ke = f["series/time"][()], f["series/kinetic_energy"][()]
+        w = (ts > t0) & (ts <= t1 + 1e-9)
+        return float(ke[w].mean())
+
+    e, e_ref = etk(path), etk(ref)
+    return {"dP_ek": float(np.abs(p[0] - q[0]).sum()), "dP_force": float(np.abs(p[1] - q[1]).sum()),
+            "etk_mean_J": e, "etk_rel_err": abs(e / e_ref - 1)}
+
+
+def _packing(cfg_name, path, perturb=0.0):
+    """A settled packing of the scene (its dry DEM), optionally perturbed [m]."""
+    import numpy as np
+
+    from vigs_jax import config, io
+    from vigs_jax.dem.model import build
+    from vigs_jax.packing import initial_state
+
+    if os.path.exists(path):
+        return path
+    cfg = config.load(cfg_name, {"fluid": {"enabled": False}} if "vigs" in cfg_name else None)
+    import jax
+    import jax.numpy as jnp
+
+    dem = build(cfg.scene)
+    p = jax.tree_util.tree_map(jnp.asarray, cfg.params)
+    s = initial_state(cfg, dem, p, progress=False)
+    pos = np.asarray(s.pos, np.float64)
+    if perturb:
+        pos = pos + np.random.default_rng(7).normal(scale=perturb, size=pos.shape)
+    io.save_packing(path, pos, cfg.to_yaml(), {"time": 0.0, "ke_per_particle": 0.0, "settled": True})
+    return path
+
+
+def dry(outdir, rows):
+    from vigs_jax import config
+    from vigs_jax.config import collision_time_limit
+
+    base = config.load("demo")
+    tc, _ = collision_time_limit(base.raw)
+    pack = _packing("demo", os.path.join(outdir, "demo_pack.npz"))
+    pack_b = _packing("demo", os.path.join(outdir, "demo_pack_perturbed.npz"), perturb=1e-8)
+    series = 1e-4
+    pts = {}
+    for n in (10, 20, 30, 50):
+        k = math.ceil(series / (tc / n))
+        pts[f"dt_tc/{n}"] = {"time": {"dt": series / k}}
+    pts["float64"] = {"precision": "float64"}
+    ref_over = pts["dt_tc/50"]
+    recs = {name: _run(name, "demo", o, os.path.join(outdir, f"dry_{name.replace('/', '_')}.h5"), pack)
+            for name, o in pts.items()}
+    recs["noise_floor"] = _run("noise_floor", "demo", ref_over, os.path.join(outdir, "dry_noise.h5"), pack_b)
+    ref = recs["dt_tc/50"]["path"]
+    for name, r in recs.items():
+        err = _errors(r["path"], ref, 0.5, 1.0)
+        row = {"family": "dry DEM (demo, 300 spheres)", "point": name, "dt_over_tc": r["dt"] / tc,
+               "precision": r["precision"], "wall_s": r["vibrating_wall_s"], "sim_s": r["sim_s"], **err}
+        rows.append(row)
+        print(json.dumps(row), flush=True)
+
+
+def immersed(outdir, rows, fine):
+    pack = _packing("demo_vigs", os.path.join(outdir, "demo_vigs_pack.npz"))
+    pack_b = _packing("demo_vigs", os.path.join(outdir, "demo_vigs_pack_perturbed.npz"), perturb=1e-8)
+    common = {"time": {"duration": 0.3}, "fluid": {"field_rate": 0.0}}
+    from vigs_jax import config
+
+    grids = [3, 4, 5, 6, 8] + ([fine] if fine else [])
+    ref_cpd = max(grids)
+    recs = {}
+    for cpd in grids:
+        recs[f"d/{cpd}"] = _run(f"d/{cpd}", "demo_vigs", config.deep_update(common, {"fluid": {"cells_per_diameter": cpd}}),
+                                os.path.join(outdir, f"imm_d{cpd}.h5"), pack)
+    recs["noise_floor"] = _run("noise_floor", "demo_vigs", config.deep_update(common, {"fluid": {"cells_per_diameter": 4}}),
+                               os.path.join(outdir, "imm_noise_d4.h5"), pack_b)
+    for ci in (5, 10, 30):
+        recs[f"coupling_{ci}"] = _run(f"coupling_{ci}", "demo_vigs",
+                                      config.deep_update(common, {"fluid": {"coupling_interval": ci}}),
+                                      os.path.join(outdir, f"imm_c{ci}.h5"), pack)
+    recs["float64_d4"] = _run("float64_d4", "demo_vigs", config.deep_update(common, {"precision": "float64"}),
+                              os.path.join(outdir, "imm_f64.h5"), pack)
+    for name, r in recs.items():
+        if name.startswith("d/"):
+            ref, fam = recs[f"d/{ref_cpd}"]["path"], f"immersed grid (reference d/{ref_cpd})"
+        elif name.startswith("coupling") or name in ("float64_d4",):
+            ref, fam = recs["coupling_5"]["path"], "immersed coupling interval / precision at d/4 (reference 5)"
+        else:
+            ref, fam = recs["d/4"]["path"], "immersed noise floor (d/4 vs d/4 from a perturbed packing)"
+        err = _errors(r["path"], ref, 0.1, 0.3)
+        row = {"family": fam, "point": name, "grid": r.get("grid"), "coupling_interval": r.get("coupling_interval"),
+               "precision": r["precision"], "wall_s": r["vibrating_wall_s"], "sim_s": r["sim_s"], **err}
+        rows.append(row)
+        print(json.dumps(row), flush=True)
+    # d/4 against the coupling reference (same d/4, interval 15 vs 5)
+    err = _errors(recs["d/4"]["path"], recs["coupling_5"]["path"], 0.1, 0.3)
+    rows.append({"family": "immersed coupling interval / precision at d/4 (reference 5)", "point": "coupling_15",
+                 "grid": recs["d/4"].get("grid"), "coupling_interval": 15, "precision": "float32",
+                 "wall_s": recs["d/4"]["vibrating_wall_s"], "sim_s": recs["d/4"]["sim_s"], **err})
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--outdir", default="/work/runs/speed")
+    ap.add_argument("--only", nargs="*", default=["dry", "immersed"])
+    ap.add_argument("--fine", type=int, default=0, help="add this finer grid (e.g. 10) as the immersed reference")
+    ap.add_argument("--json", default="docs/speed_accuracy.json")
+    ap.add_argument("--point", nargs=4, help=argparse.SUPPRESS)
+    a = ap.parse_args(argv)
+    if a.point:
+        _point(*a.point)
+        return 0
+    os.makedirs(a.outdir, exist_ok=True)
+    import vigs_jax  # noqa: F401
+
+    rows = []
+    if "dry" in a.only:
+        dry(a.outdir, rows)
+    if "immersed" in a.only:
+        immersed(a.outdir, rows, a.fine)
+    old = {}
+    if os.path.exists(a.json):
+        with open(a.json) as fh:
+            old = json.load(fh)
+    keep = [r for r in old.get("rows", []) if not any(r["family"] == x["family"] and r["point"] == x["point"]
+                                                      for x in rows)]
+    with open(a.json, "w") as fh:
+        json.dump({"rows": keep + rows}, fh, indent=1)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
