@@ -78,3 +78,23 @@ def test_output_rates_must_divide():
 
 def test_zero_rolling_friction_removes_the_term_statically():
     assert config.from_dict({"material": {"rolling_friction": 0.0}}).scene.rolling_model == "none"
+
+
+def test_presets_set_dt_from_the_collision_time_and_the_numerics():
+    from vigs_jax.config import collision_time_limit, presets
+
+    assert presets() == ["balanced", "fast", "paper"]
+    for name, n, cpd, ci in (("fast", 10, 3, 5), ("balanced", 20, 5, 8), ("paper", 40, 8, 15)):
+        cfg = config.load("paper_vigs", preset=name)
+        tc, _ = collision_time_limit(cfg.raw)
+        dt = float(cfg.raw["time"]["dt"])
+        series = cfg.run.series_interval          # the largest dt <= t_c/n that divides the series interval
+        assert dt <= tc / n and dt == pytest.approx(series / math.ceil(series / (tc / n)), rel=1e-12)
+        assert cfg.steps_per_series() * dt == pytest.approx(cfg.run.series_interval)
+        assert cfg.raw["fluid"]["cells_per_diameter"] == cpd and cfg.scene.fluid.coupling_interval == ci
+    # the paper preset on the paper scene is Table I itself
+    assert config.load("paper_vigs", preset="paper").raw == config.load("paper_vigs").raw
+    # a dry scene takes a preset without gaining a fluid
+    assert config.load("demo", preset="fast").scene.fluid is None
+    with pytest.raises(ConfigError, match="preset 'ultra' not found"):
+        config.load("demo", preset="ultra")

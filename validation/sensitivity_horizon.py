@@ -23,7 +23,8 @@ import time
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("--json", default="docs/sensitivity.json")
-    ap.add_argument("--horizons", type=int, nargs="+", default=[100, 300, 1000, 3000, 10000])
+    ap.add_argument("--horizons", type=int, nargs="*", default=[100, 300, 1000, 3000, 10000],
+                    help="part 1 horizons (none: keep the rows already in --json)")
     ap.add_argument("--members", type=int, default=8)
     ap.add_argument("--long", type=float, default=2.0, help="duration of the long runs [s] (0: skip part 2)")
     a = ap.parse_args(argv)
@@ -52,6 +53,9 @@ def main(argv=None) -> int:
                       for _ in range(a.members - 1)]
     batch = stack_states(members)
     out = {"scene": "demo (300 spheres), float64, state after 0.3 s of vibration", "horizon": []}
+    if not a.horizons and os.path.exists(a.json):
+        with open(a.json) as fh:
+            out = json.load(fh)
     for n in a.horizons:
         t = time.perf_counter()
         ens = ensemble_sensitivity(dem, batch, p, ("amplitude",), "etk", n)
@@ -105,7 +109,9 @@ def main(argv=None) -> int:
         slope_err = np.hypot(errs[2], errs[0]) / (0.1 * amp)
         out["long_time"] = {"ensemble_steps": n_short, "ensemble_members": a.members,
                             "ensemble_mean": ens["mean"]["amplitude"], "ensemble_stderr": ens["stderr"]["amplitude"],
-                            "long_run_s": a.long, "long_run_means_J": means, "long_run_stderr_J": errs,
+                            "ensemble_samples": [float(x) for x in ens["samples"]["amplitude"]],
+                            "long_run_s": a.long, "long_run_means_J": [float(m) for m in means],
+                            "long_run_stderr_J": [float(e) for e in errs],
                             "fd_slope": float(slope), "fd_slope_stderr": float(slope_err)}
         print(json.dumps(out["long_time"]), flush=True)
     os.makedirs(os.path.dirname(a.json) or ".", exist_ok=True)

@@ -19,7 +19,10 @@ Families:
 The Voronoi lattice and VWGI candidate-h rows come from docs/analysis_accuracy.json
 and docs/analysis_baselines.json (validation/analysis_accuracy.py).
 
-    python validation/speed_accuracy.py [--outdir /work/runs/speed] [--only dry immersed]
+The presets family runs configs/presets/{fast,balanced,paper} on both demo scenes
+against the same references (the immersed "paper" preset *is* the d/8 reference).
+
+    python validation/speed_accuracy.py [--outdir /work/runs/speed] [--only dry immersed presets]
 """
 from __future__ import annotations
 
@@ -196,10 +199,70 @@ def immersed(outdir, rows, fine):
                  "wall_s": recs["d/4"]["vibrating_wall_s"], "sim_s": recs["d/4"]["sim_s"], **err})
 
 
+def presets(outdir, rows):
+    """The named presets (configs/presets) on the dry and immersed demo scenes."""
+    import yaml
+
+    from vigs_jax import config
+
+    def user(name):
+        with open(config.CONFIG_DIR / f"{name}.yaml") as fh:
+            return yaml.safe_load(fh)
+
+    dry_ref = os.path.join(outdir, "dry_dt_tc_50.h5")
+    imm_ref = os.path.join(outdir, "imm_d8.h5")
+    for pre in ("fast", "balanced", "paper"):
+        for scene, ref, dur, win, pack in (("demo", dry_ref, None, (0.5, 1.0), "demo_pack.npz"),
+                                           ("demo_vigs", imm_ref, 0.3, (0.1, 0.3), "demo_vigs_pack.npz")):
+            over = config.apply_preset(user(scene), pre)
+            if dur:
+                over = config.deep_update(over, {"time": {"duration": dur}, "fluid": {"field_rate": 0.0}})
+            cfg = config.load(scene, over)
+            fl = cfg.scene.fluid
+            same_as_ref = (scene == "demo_vigs" and fl.shape == (64, 160, 64) and fl.coupling_interval == 15
+                           and abs(float(cfg.params.dt) - 1e-5) < 1e-12)
+            path = imm_ref if same_as_ref else os.path.join(outdir, f"preset_{pre}_{scene}.h5")
+            r = _run(f"preset {pre}", scene, over, path, os.path.join(outdir, pack))
+            err = _errors(r["path"], ref, *win)
+            row = {"family": f"presets, {scene}", "point": pre, "dt": r["dt"], "grid": r.get("grid"),
+                   "coupling_interval": r.get("coupling_interval"), "precision": r["precision"],
+                   "wall_s": r["vibrating_wall_s"], "sim_s": r["sim_s"], "is_reference": same_as_ref, **err}
+            rows.append(row)
+            print(json.dumps(row), flush=True)
+
+
+def write_doc(data, path) -> None:
+    """docs/speed_accuracy.md tables from the JSON rows (the prose lives in the file's header)."""
+    head = open(path).read().split("<!-- tables -->")[0] if os.path.exists(path) else "# Speed and accuracy\n\n"
+    out = [head.rstrip() + "\n\n<!-- tables -->\n"]
+    fams = []
+    for r in data["rows"]:
+        if r["family"] not in fams:
+            fams.append(r["family"])
+    for fam in fams:
+        out += [f"\n### {fam}\n", "| point | settings | wall s (vibrating) | wall s / sim s | sum abs dP E_K | "
+                "sum abs dP F | E_TK rel. error |", "|---|---|---|---|---|---|---|"]
+        for r in (x for x in data["rows"] if x["family"] == fam):
+            bits = [r["precision"]]
+            if r.get("dt_over_tc"):
+                bits.insert(0, f"dt = t_c/{1 / r['dt_over_tc']:.1f}")
+            elif r.get("dt"):
+                bits.insert(0, f"dt = {r['dt']:.3g} s")
+            if r.get("grid"):
+                bits.insert(0, "x".join(map(str, r["grid"])))
+            if r.get("coupling_interval"):
+                bits.append(f"coupling {r['coupling_interval']}")
+            ref = " (reference)" if r.get("is_reference") or (r["dP_ek"] == 0 and r["dP_force"] == 0) else ""
+            out.append(f"| {r['point']}{ref} | {', '.join(bits)} | {r['wall_s']:.0f} | {r['wall_s'] / r['sim_s']:.0f} | "
+                       f"{r['dP_ek']:.3f} | {r['dP_force']:.3f} | {r['etk_rel_err']:.3f} |")
+    with open(path, "w") as fh:
+        fh.write("\n".join(out) + "\n")
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("--outdir", default="/work/runs/speed")
-    ap.add_argument("--only", nargs="*", default=["dry", "immersed"])
+    ap.add_argument("--only", nargs="*", default=["dry", "immersed", "presets"])
     ap.add_argument("--fine", type=int, default=0, help="add this finer grid (e.g. 10) as the immersed reference")
     ap.add_argument("--json", default="docs/speed_accuracy.json")
     ap.add_argument("--point", nargs=4, help=argparse.SUPPRESS)
@@ -215,6 +278,8 @@ def main(argv=None) -> int:
         dry(a.outdir, rows)
     if "immersed" in a.only:
         immersed(a.outdir, rows, a.fine)
+    if "presets" in a.only:
+        presets(a.outdir, rows)
     old = {}
     if os.path.exists(a.json):
         with open(a.json) as fh:
@@ -223,6 +288,7 @@ def main(argv=None) -> int:
                                                       for x in rows)]
     with open(a.json, "w") as fh:
         json.dump({"rows": keep + rows}, fh, indent=1)
+    write_doc({"rows": keep + rows}, a.json.replace(".json", ".md"))
     return 0
 
 

@@ -19,7 +19,7 @@ def _load(args):
         over["precision"] = args.precision
     if getattr(args, "packing", None):
         over["initial"] = {"packing": args.packing}
-    return config.load(args.config, over or None)
+    return config.load(args.config, over or None, preset=getattr(args, "preset", None))
 
 
 def _out_path(args, cfg_name: str, suffix: str) -> Path:
@@ -193,6 +193,7 @@ def main(argv=None) -> int:
     r.add_argument("--duration", type=float, help="override time.duration [s]")
     r.add_argument("--precision", choices=("float32", "float64"))
     r.add_argument("--packing", help="reuse a settled packing (.npz or run file)")
+    r.add_argument("--preset", help="accuracy preset: fast | balanced | paper (docs/speed_accuracy.md)")
     r.add_argument("--restart", metavar="RUN.h5", help="continue a run from its checkpoint")
     r.add_argument("--force", action="store_true", help="overwrite an existing output file")
     r.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
@@ -214,6 +215,7 @@ def main(argv=None) -> int:
     p.set_defaults(fn=cmd_pack)
     v = sub.add_parser("validate", help="check a config without running it")
     v.add_argument("config")
+    v.add_argument("--preset", help="accuracy preset applied on top of the config")
     v.set_defaults(fn=cmd_validate)
     i = sub.add_parser("info", help="list the datasets of a run file")
     i.add_argument("file")

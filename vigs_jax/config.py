@@ -481,8 +481,12 @@ def make_params(dtype, **values) -> Params:
     return Params(**{k: np.asarray(v, dtype=dtype) for k, v in values.items()})
 
 
-def load(path: str | Path, overrides: dict | None = None) -> Config:
-    """Load a YAML scene; a bare name (e.g. 'demo') is looked up in the bundled configs."""
+def load(path: str | Path, overrides: dict | None = None, preset: str | None = None) -> Config:
+    """Load a YAML scene; a bare name (e.g. 'demo') is looked up in the bundled configs.
+
+    ``preset`` (a name in configs/presets/) applies an accuracy preset on top of the
+    file; ``overrides`` apply last.
+    """
     p = Path(path)
     if not p.exists() and not p.suffix:
         p = CONFIG_DIR / f"{path}.yaml"
@@ -490,9 +494,48 @@ def load(path: str | Path, overrides: dict | None = None) -> Config:
         raise ConfigError(f"config file not found: {path}")
     with open(p) as fh:
         user = yaml.safe_load(fh) or {}
+    if preset:
+        user = apply_preset(user, preset)
     if overrides:
         user = deep_update(user, overrides)
     return from_dict(user)
+
+
+PRESET_DIR = CONFIG_DIR / "presets"
+_PRESET_KEYS = ("dt_per_collision", "config")
+
+
+def presets() -> list[str]:
+    """Names of the bundled accuracy presets."""
+    return sorted(q.stem for q in PRESET_DIR.glob("*.yaml"))
+
+
+def apply_preset(user: dict, name: str) -> dict:
+    """``user`` (a partial config dict) with the accuracy preset ``name`` applied.
+
+    A preset sets the time step as a fraction of the Hertz collision time of the
+    scene it is applied to (``dt_per_collision``: dt = t_c / n, rounded down so that
+    the series interval is a whole number of steps), and any config keys under
+    ``config`` (fluid grid, coupling interval, precision). The measured cost and
+    error of each preset are in docs/speed_accuracy.md.
+    """
+    q = PRESET_DIR / f"{name}.yaml"
+    if not q.exists():
+        raise ConfigError(f"preset {name!r} not found (bundled: {', '.join(presets())})")
+    with open(q) as fh:
+        pre = yaml.safe_load(fh) or {}
+    for k in pre:
+        if k not in _PRESET_KEYS:
+            raise ConfigError(f"preset {name!r}: unknown key '{k}' (allowed: {', '.join(_PRESET_KEYS)})")
+    out = deep_update(user, pre.get("config") or {})
+    n = pre.get("dt_per_collision")
+    if n is not None:
+        raw = _merge(DEFAULTS, out)
+        tc, _ = collision_time_limit(raw)
+        series = raw["output"]["series_interval"]
+        k = math.ceil(series / (tc / n) - 1e-9)
+        out = deep_update(out, {"time": {"dt": series / k}})
+    return out
 
 
 def deep_update(base: dict, upd: dict) -> dict:

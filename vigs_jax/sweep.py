@@ -3,6 +3,7 @@
 A sweep file (YAML)::
 
     base: demo                       # bundled config name or path (dry or immersed)
+    preset: fast                     # optional accuracy preset (configs/presets), before overrides
     overrides: {time: {duration: 1}} # optional, applied to every case
     grid:                            # Cartesian product; the first key varies slowest
       vibration.amplitude: [0.005, 0.01]
@@ -57,7 +58,7 @@ from . import config as _config
 from .config import ConfigError
 
 FORMAT = "vigs-sweep"
-SWEEP_KEYS = ("base", "overrides", "grid", "cases", "batch_size", "window_from", "store_particles")
+SWEEP_KEYS = ("base", "preset", "overrides", "grid", "cases", "batch_size", "window_from", "store_particles")
 SUMMARY_COLUMNS = ("etk_mean_J", "etk_norm", "com_height_d", "omega_m", "omega_m_norm")
 SUMMARY_UNITS = {"etk_mean_J": "J", "etk_norm": "1 (E_TK / (m_p a^2 f^2))", "com_height_d": "d above the layer",
                  "omega_m": "rad/s", "omega_m_norm": "1 (Omega_m / (2 pi f))"}
@@ -159,6 +160,8 @@ def load_sweep(source) -> Sweep:
         user = copy.deepcopy(base)
     else:
         raise ConfigError(f"sweep 'base' = {base!r} must be a config name, a path or a mapping")
+    if raw.get("preset"):
+        user = _config.apply_preset(user, raw["preset"])
     if raw.get("overrides"):
         if not isinstance(raw["overrides"], dict):
             raise ConfigError("sweep 'overrides' must be a mapping of config sections")

@@ -1,0 +1,7 @@
+# Accuracy preset "paper": the paper's Table I numerics - DEM dt = t_c/40 (1e-5 s at
+# Table I materials and vibration), fluid grid d/8, a fluid step every 15 DEM steps,
+# float32. Measured cost and error: docs/speed_accuracy.md.
+dt_per_collision: 40
+config:
+  fluid: {cells_per_diameter: 8, coupling_interval: 15}
+  precision: float32
