@@ -33,7 +33,6 @@ import os
 import sys
 import time
 
-sys.path.insert(0, os.path.dirname(__file__))
 
 
 def _run(name, cfg_name, over, path, packing):
@@ -90,10 +89,29 @@ def _point(name, cfg_name, over_json, path) -> None:
         f.attrs["speed_accuracy"] = json.dumps(meta)
 
 
+def pdfs(path, t0, t1, bins_ek, bins_f):
+    """log10-binned probabilities of E_K and ||F|| (contact [+ fluid + buoyancy] + gravity) in [t0, t1]."""
+    import h5py
+    import numpy as np
+
+    with h5py.File(path, "r") as f:
+        t = f["particles/time"][()]
+        sel = (t >= t0 - 1e-9) & (t <= t1 + 1e-9)
+        v = f["particles/velocity"][sel]
+        mass = float(f["static/radius"].attrs["mass"])
+        force = f["particles/contact_force"][sel] + mass * np.array([0.0, -9.81, 0.0])
+        if "fluid_force" in f["particles"]:
+            force = force + f["particles/fluid_force"][sel] + f["static/buoyancy"][()]
+    ek = 0.5 * mass * np.sum(v * v, axis=-1).ravel()
+    fm = np.linalg.norm(force, axis=-1).ravel()
+    p_ek = np.histogram(np.log10(np.maximum(ek, 1e-30)), bins_ek)[0] / ek.size
+    p_f = np.histogram(np.log10(np.maximum(fm, 1e-30)), bins_f)[0] / fm.size
+    return p_ek, p_f, int(sel.sum())
+
+
 def _errors(path, ref, t0, t1):
     import h5py
     import numpy as np
-    from mesh_independence import pdfs
 
     bins_ek, bins_f = np.arange(-9.0, 0.01, 0.1), np.arange(-5.0, 2.01, 0.1)
     p, q = pdfs(path, t0, t1, bins_ek, bins_f), pdfs(ref, t0, t1, bins_ek, bins_f)
@@ -167,19 +185,23 @@ def immersed(outdir, rows, fine):
     from vigs_jax import config
 
     grids = [3, 4, 5, 6, 8] + ([fine] if fine else [])
-    ref_cpd = max(grids)
     recs = {}
     for cpd in grids:
-        recs[f"d/{cpd}"] = _run(f"d/{cpd}", "demo_vigs", config.deep_update(common, {"fluid": {"cells_per_diameter": cpd}}),
-                                os.path.join(outdir, f"imm_d{cpd}.h5"), pack)
+        try:
+            recs[f"d/{cpd}"] = _run(f"d/{cpd}", "demo_vigs",
+                                    config.deep_update(common, {"fluid": {"cells_per_diameter": cpd}}),
+                                    os.path.join(outdir, f"imm_d{cpd}.h5"), pack)
+        except RuntimeError as e:          # a guard stopped it: a stability finding, recorded
+            msg = str(e).strip().splitlines()[-1]
+            rows.append({"family": "immersed runs stopped by a guard", "point": f"d/{cpd}", "message": msg})
+            print(json.dumps(rows[-1]), flush=True)
+    ref_cpd = max(int(k[2:]) for k in recs)
     recs["noise_floor"] = _run("noise_floor", "demo_vigs", config.deep_update(common, {"fluid": {"cells_per_diameter": 4}}),
                                os.path.join(outdir, "imm_noise_d4.h5"), pack_b)
     for ci in (5, 10, 30):
         recs[f"coupling_{ci}"] = _run(f"coupling_{ci}", "demo_vigs",
                                       config.deep_update(common, {"fluid": {"coupling_interval": ci}}),
                                       os.path.join(outdir, f"imm_c{ci}.h5"), pack)
-    recs["float64_d4"] = _run("float64_d4", "demo_vigs", config.deep_update(common, {"precision": "float64"}),
-                              os.path.join(outdir, "imm_f64.h5"), pack)
     for name, r in recs.items():
         if name.startswith("d/"):
             ref, fam = recs[f"d/{ref_cpd}"]["path"], f"immersed grid (reference d/{ref_cpd})"
@@ -210,7 +232,8 @@ def presets(outdir, rows):
             return yaml.safe_load(fh)
 
     dry_ref = os.path.join(outdir, "dry_dt_tc_50.h5")
-    imm_ref = os.path.join(outdir, "imm_d8.h5")
+    imm_ref = max((os.path.join(outdir, f"imm_d{c}.h5") for c in (3, 4, 5, 6, 8, 10) if _done(os.path.join(outdir, f"imm_d{c}.h5"))),
+                  key=lambda q: int(q.rsplit("_d", 1)[1][:-3]))
     for pre in ("fast", "balanced", "paper"):
         for scene, ref, dur, win, pack in (("demo", dry_ref, None, (0.5, 1.0), "demo_pack.npz"),
                                            ("demo_vigs", imm_ref, 0.3, (0.1, 0.3), "demo_vigs_pack.npz")):
@@ -219,10 +242,17 @@ def presets(outdir, rows):
                 over = config.deep_update(over, {"time": {"duration": dur}, "fluid": {"field_rate": 0.0}})
             cfg = config.load(scene, over)
             fl = cfg.scene.fluid
-            same_as_ref = (scene == "demo_vigs" and fl.shape == (64, 160, 64) and fl.coupling_interval == 15
-                           and abs(float(cfg.params.dt) - 1e-5) < 1e-12)
-            path = imm_ref if same_as_ref else os.path.join(outdir, f"preset_{pre}_{scene}.h5")
-            r = _run(f"preset {pre}", scene, over, path, os.path.join(outdir, pack))
+            same_as_ref = False
+            path = os.path.join(outdir, f"preset_{pre}_{scene}.h5")
+            if scene == "demo_vigs" and fl.shape == (64, 160, 64) and fl.coupling_interval == 15:
+                path = os.path.join(outdir, "imm_d8.h5")      # the same run as the d/8 grid point
+            try:
+                r = _run(f"preset {pre}", scene, over, path, os.path.join(outdir, pack))
+            except RuntimeError as e:
+                rows.append({"family": "immersed runs stopped by a guard", "point": f"preset {pre}, {scene}",
+                             "message": str(e).strip().splitlines()[-1]})
+                print(json.dumps(rows[-1]), flush=True)
+                continue
             err = _errors(r["path"], ref, *win)
             row = {"family": f"presets, {scene}", "point": pre, "dt": r["dt"], "grid": r.get("grid"),
                    "coupling_interval": r.get("coupling_interval"), "precision": r["precision"],
@@ -240,6 +270,10 @@ def write_doc(data, path) -> None:
         if r["family"] not in fams:
             fams.append(r["family"])
     for fam in fams:
+        if fam == "immersed runs stopped by a guard":
+            out += [f"\n### {fam}\n", "| point | message |", "|---|---|"]
+            out += [f"| {r['point']} | {r['message']} |" for r in data["rows"] if r["family"] == fam]
+            continue
         out += [f"\n### {fam}\n", "| point | settings | wall s (vibrating) | wall s / sim s | sum abs dP E_K | "
                 "sum abs dP F | E_TK rel. error |", "|---|---|---|---|---|---|---|"]
         for r in (x for x in data["rows"] if x["family"] == fam):
