@@ -5,3 +5,6 @@ dt_per_collision: 40
 config:
   fluid: {cells_per_diameter: 8, coupling_interval: 15}
   precision: float32
+# Measured: on the paper scene (R = 7.5 cm) d/8 with 15 steps per fluid step runs; on the
+# reduced demo_vigs scene (R = 4 cm) it exceeds fluid.max_cfl at t = 0.05 s and the guard
+# stops it (docs/speed_accuracy.md) - there use coupling_interval 8.
