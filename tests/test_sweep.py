@@ -17,7 +17,6 @@ from vigs_jax.config import ConfigError
 from vigs_jax.dem.geometry import random_insertion
 from vigs_jax.dem.model import build
 from vigs_jax.packing import settle
-from vigs_jax.run import simulate
 from vigs_jax.sweep import _advance, case_mesh, load_sweep, read_summary, run_sweep
 
 BASE = {
@@ -66,8 +65,15 @@ def test_cases_equal_single_runs(swept, tmp_path):
         np.testing.assert_allclose(f["cases/material.restitution"][()], [0.6, 0.95, 0.6, 0.95])
     assert pos.shape == (8, 4, 40, 3) and not np.isnan(pos).any()
     for c in (1, 2):                       # two cases differing in amplitude and restitution
-        r = simulate(sw.configs[c], tmp_path / f"single{c}.h5", progress=False)
-        with h5py.File(r.path, "r") as f:
+        # the single run in its own process: in the full suite an in-process compile here
+        # segfaulted inside XLA (twice in CI, not reproduced with this file alone)
+        cfg_path = tmp_path / f"case{c}.yaml"
+        cfg_path.write_text(sw.configs[c].to_yaml())
+        single = tmp_path / f"single{c}.h5"
+        r = subprocess.run([sys.executable, "-m", "vigs_jax.cli", "run", str(cfg_path), "-o", str(single), "-q"],
+                           capture_output=True, text=True, timeout=900)
+        assert r.returncode == 0, r.stderr[-2000:]
+        with h5py.File(single, "r") as f:
             np.testing.assert_allclose(pos[:, c], f["particles/position"][1:], rtol=0, atol=1e-12)
             np.testing.assert_allclose(ke[:, c], f["series/kinetic_energy"][()], rtol=1e-10, atol=1e-15)
     # the summary is the window mean of the stored series; the CSV holds the same numbers
