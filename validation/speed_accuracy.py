@@ -33,6 +33,8 @@ import os
 import sys
 import time
 
+sys.path.insert(0, os.path.dirname(__file__))   # mesh_independence.pdfs
+
 
 
 def _run(name, cfg_name, over, path, packing):
@@ -89,29 +91,10 @@ def _point(name, cfg_name, over_json, path) -> None:
         f.attrs["speed_accuracy"] = json.dumps(meta)
 
 
-def pdfs(path, t0, t1, bins_ek, bins_f):
-    """log10-binned probabilities of E_K and ||F|| (contact [+ fluid + buoyancy] + gravity) in [t0, t1]."""
-    import h5py
-    import numpy as np
-
-    with h5py.File(path, "r") as f:
-        t = f["particles/time"][()]
-        sel = (t >= t0 - 1e-9) & (t <= t1 + 1e-9)
-        v = f["particles/velocity"][sel]
-        mass = float(f["static/radius"].attrs["mass"])
-        force = f["particles/contact_force"][sel] + mass * np.array([0.0, -9.81, 0.0])
-        if "fluid_force" in f["particles"]:
-            force = force + f["particles/fluid_force"][sel] + f["static/buoyancy"][()]
-    ek = 0.5 * mass * np.sum(v * v, axis=-1).ravel()
-    fm = np.linalg.norm(force, axis=-1).ravel()
-    p_ek = np.histogram(np.log10(np.maximum(ek, 1e-30)), bins_ek)[0] / ek.size
-    p_f = np.histogram(np.log10(np.maximum(fm, 1e-30)), bins_f)[0] / fm.size
-    return p_ek, p_f, int(sel.sum())
-
-
 def _errors(path, ref, t0, t1):
     import h5py
     import numpy as np
+    from mesh_independence import pdfs
 
     bins_ek, bins_f = np.arange(-9.0, 0.01, 0.1), np.arange(-5.0, 2.01, 0.1)
     p, q = pdfs(path, t0, t1, bins_ek, bins_f), pdfs(ref, t0, t1, bins_ek, bins_f)
