@@ -184,6 +184,30 @@ def cmd_analyze(args) -> int:
     return 0
 
 
+def cmd_natconv(args) -> int:
+    from . import natconv
+    from ._platform import set_precision
+
+    over = {}
+    if args.dx:
+        over["grid"] = {"dx": args.dx}
+    cfg = natconv.load(args.config, over)
+    out = _out_path(args, args.config, ".h5")
+    set_precision(cfg["precision"])
+    nums = natconv.numbers(cfg)
+    print(f"vigs: natural convection, Ra = {nums['Ra']:.3g}, Pr = {nums['Pr']:.3g} (Stokes flow), "
+          f"dx = {cfg['grid']['dx']:g} m -> {out}", file=sys.stderr)
+    res = natconv.run(cfg, out, progress=not args.quiet)
+    print(f"vigs: {res['status']} after {res['time_s']:.4g} s ({res['steps']} steps, {res['wall_s']:.1f} s wall); "
+          f"residuals r_T = {res['residual_T']:.2e}, r_u = {res['residual_u']:.2e}", file=sys.stderr)
+    d = cfg["analysis"]["diameter"]
+    for side, c in natconv.convection(res).items():
+        if c is not None:
+            print(f"vigs: {side} roll centre H_y = {c['H_y'] / d:.2f} d above the heated lid, R_xz = "
+                  f"{c['R_xz'] / d:.2f} d, A = {c['A']:.3e} 1/s", file=sys.stderr)
+    return 0 if res["steady"] else 3
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="vigs", description="Vibration-driven granular beds in JAX.")
     sub = ap.add_subparsers(dest="cmd")
@@ -217,6 +241,13 @@ def main(argv=None) -> int:
     v.add_argument("config")
     v.add_argument("--preset", help="accuracy preset applied on top of the config")
     v.set_defaults(fn=cmd_validate)
+    n = sub.add_parser("natconv", help="Boussinesq natural convection in the cylinder to steady state (Table II)")
+    n.add_argument("config", help="YAML file or bundled name (natconv_ra2.9e4, natconv_ra4.8e3)")
+    n.add_argument("-o", "--output", help="output .h5 (default ./<config>.h5)")
+    n.add_argument("--dx", type=float, help="override grid.dx [m]")
+    n.add_argument("--force", action="store_true", help="overwrite an existing output file")
+    n.add_argument("-q", "--quiet", action="store_true")
+    n.set_defaults(fn=cmd_natconv)
     i = sub.add_parser("info", help="list the datasets of a run file")
     i.add_argument("file")
     i.set_defaults(fn=cmd_info)

@@ -36,11 +36,17 @@ def _van_leer(dm, dp):
 def _upwind_face(phi, axis, periodic, kind, vel, o=0):
     """Limited value of ``phi`` between indices i+o-1 and i+o along ``axis`` (at
     index i), upwinded by the advecting velocity ``vel`` there."""
-    n = phi.shape[axis]
-    ap = pad(phi, axis, periodic, kind, 3)
+    return upwind_padded(pad(phi, axis, periodic, kind, 3), axis, vel, o)
+
+
+def upwind_padded(ap, axis, vel, o=0):
+    """:func:`_upwind_face` from ``ap``, the field already padded by 3 ghost layers
+    along ``axis`` (lets a caller supply its own boundary values, e.g. a wall
+    temperature)."""
+    m = ap.shape[axis]
+    n = m - 6
     # the limited slope of every point once (one division per point), then both
     # one-sided reconstructions are slices of it
-    m = ap.shape[axis]
     c = jax.lax.slice_in_dim(ap, 1, m - 1, axis=axis)
     slope = _van_leer(c - jax.lax.slice_in_dim(ap, 0, m - 2, axis=axis), jax.lax.slice_in_dim(ap, 2, m, axis=axis) - c)
     sv = lambda k: view(slope, k, axis, n, 2)  # noqa: E731  (slope is padded by 2)
@@ -84,7 +90,7 @@ def advection(u, grid: Grid, vmax=None) -> tuple:
     return tuple(out)
 
 
-def predictor(u, grid: Grid, nu, dt, body=None, cfl_cap=CFL_CAP, lap=None) -> tuple:
+def predictor(u, grid: Grid, nu, dt, body=None, cfl_cap=CFL_CAP, lap=None, inertia: bool = True) -> tuple:
     """u* = u + dt (advection + nu lap(u) + body); wall faces kept at zero.
 
     Args:
@@ -98,8 +104,13 @@ def predictor(u, grid: Grid, nu, dt, body=None, cfl_cap=CFL_CAP, lap=None) -> tu
         price of under-transporting momentum in those cells. The driver records
         the uncapped CFL (Hydro.cfl) so the affected runs are known.
       lap: lap(u) if already computed (the coupling shares it with the force).
+      inertia: False drops the advection term (Stokes flow; the Boussinesq solver
+        at Prandtl ~ 3.5e4).
     """
-    adv = advection(u, grid, None if cfl_cap is None else cfl_cap * grid.dx / dt)
+    if inertia:
+        adv = advection(u, grid, None if cfl_cap is None else cfl_cap * grid.dx / dt)
+    else:
+        adv = (0.0, 0.0, 0.0)
     lap = laplacian_velocity(u, grid) if lap is None else lap
     new = []
     for c in range(3):

@@ -25,6 +25,9 @@ def laplacian_matrices(grid: Grid) -> list[np.ndarray]:
 
     mats = []
     for a, n in enumerate(grid.shape):
+        if n == 1 and grid.periodic[a]:   # one periodic cell: a 2-D slab, no variation along a
+            mats.append(np.zeros((1, 1)))
+            continue
         m = array_utils.laplacian_matrix(n, grid.dx)
         if not grid.periodic[a]:  # even ghost: drop the wrap, the diagonal gains +1/dx^2
             m[0, -1] = m[-1, 0] = 0.0
