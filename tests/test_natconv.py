@@ -106,6 +106,7 @@ def test_cylinder_file_reads_back(cylinder):
     ({"fluid": {"colour": 1}}, ["fluid.colour", "unknown"]),
     ({"temperature": {"bottom": 303.15}}, ["temperature.bottom", "no driving"]),
     ({"steady": {"check_steps": 2.5}}, ["steady.check_steps", "integer"]),
+    ({"precision": "float32"}, ["steady.tolerance", "0.0001", "float32 round-off floor"]),
 ])
 def test_bad_config_names_key_value_and_limit(over, words):
     with pytest.raises(ConfigError) as e:

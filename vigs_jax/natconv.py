@@ -124,6 +124,14 @@ def from_dict(user: dict | None = None) -> dict:
     _require(0 < raw["solver"]["cfl"] <= 0.5, "solver.cfl", raw["solver"]["cfl"], "in (0, 0.5] (TVD bound)")
     _require(0 < raw["solver"]["safety"] <= 1, "solver.safety", raw["solver"]["safety"], "in (0, 1]")
     _require(s["check_steps"] >= 1, "steady.check_steps", s["check_steps"], ">= 1")
+    # r_T is measured from one step's change: its round-off floor is ~ eps |theta| / dt
+    # in units dT kappa / H^2, i.e. (6 / safety) eps (H / dx)^2 (1.1e-3 in float32 at
+    # dx = 5 mm, measured 7.4e-4; 2e-12 in float64)
+    eps = float(np.finfo(raw["precision"]).eps)
+    floor = 6.0 / raw["solver"]["safety"] * eps * n_y**2
+    _require(s["tolerance"] >= 3 * floor, "steady.tolerance", s["tolerance"],
+             f">= {3 * floor:.2g}, three times the {raw['precision']} round-off floor of the residual at "
+             f"this grid (use precision float64 or a larger tolerance)")
     return raw
 
 
@@ -158,7 +166,10 @@ def numbers(cfg: dict) -> dict:
 
 
 def build(cfg: dict):
-    """(grid, Thermal, solid fraction (grid.shape), initial Flow, Coefficients) of a config."""
+    """(grid, Thermal, solid fraction (grid.shape), initial Flow, Coefficients) of a config.
+
+    The Flow's temperature is theta = T - temperature.top [K] (files store T).
+    """
     import jax.numpy as jnp
 
     from .fluid import boussinesq as bq
@@ -172,17 +183,20 @@ def build(cfg: dict):
     ny = round(H / dx)
     grid = Grid((n, ny, n), dx, origin=(-n * dx / 2, 0.0, -n * dx / 2))
     t = cfg["temperature"]
-    th = bq.Thermal(walls=((t["side"], t["side"]), (t["bottom"], t["top"]), (t["side"], t["side"])),
-                    solid_temperature=t["side"], inertia=False, passes=cfg["solver"]["ib_passes"])
+    # the solver carries theta = T - T_top: at ~303 K float32 would resolve only ~2e-5 K,
+    # a residual floor r_T ~ 0.1 (the steady tolerance is 1e-4); theta keeps ~1e-7 K
+    t0 = t["top"]
+    th = bq.Thermal(walls=((t["side"] - t0, t["side"] - t0), (t["bottom"] - t0, 0.0), (t["side"] - t0, t["side"] - t0)),
+                    solid_temperature=t["side"] - t0, inertia=False, passes=cfg["solver"]["ib_passes"])
     solid = cylinder_wall_fraction(grid, R, axis=1).astype(dtype)
     nums = numbers(cfg)
     f = cfg["fluid"]
     co = bq.Coefficients(nu=jnp.asarray(nums["nu"], dtype), kappa=jnp.asarray(f["diffusivity"], dtype),
                          beta=jnp.asarray(f["expansion"], dtype),
-                         g=jnp.asarray([0.0, -cfg["gravity"], 0.0], dtype), t_ref=jnp.asarray(t["top"], dtype),
+                         g=jnp.asarray([0.0, -cfg["gravity"], 0.0], dtype), t_ref=jnp.asarray(0.0, dtype),
                          gamma=jnp.asarray(f["diffusivity"] / nums["nu"], dtype))
     # start from rest at the side/top temperature, with the bottom lid switched on
-    T0 = np.full(grid.shape, t["side"], dtype)
+    T0 = np.full(grid.shape, t["side"] - t0, dtype)
     z = jnp.zeros(grid.shape, dtype)
     flow = bq.Flow(u=(z, z, z), p=z, T=jnp.asarray(T0))
     return grid, th, solid, flow, co
@@ -340,6 +354,7 @@ class _Writer:
 
         from .io import _appendable
 
+        self.t_top = cfg["temperature"]["top"]
         self.f = h5py.File(str(path), "w")
         self.f.attrs.update(format=FORMAT, created=datetime.datetime.now().isoformat(timespec="seconds"),
                             config=yaml.safe_dump(cfg, sort_keys=False), status="running")
@@ -359,7 +374,7 @@ class _Writer:
 
         for ds, v in zip(self.ds, row):
             _append(ds, [v])
-        fields = {"temperature": (np.asarray(flow.T), "K"),
+        fields = {"temperature": (np.asarray(flow.T) + self.t_top, "K"),
                   "velocity": (np.asarray(to_centers(flow.u, grid)), "m/s"),
                   "pressure": (np.asarray(flow.p), "m^2/s^2")}
         grp = self.f.require_group("fields")
