@@ -21,7 +21,7 @@ def test_closed_adiabatic_box_conserves_heat_and_keeps_divergence_free():
     grid = Grid((12, 10, 8), 0.1)
     th = bq.Thermal(walls=((None, None),) * 3, inertia=True)
     co = tc._coefficients(2e4, 1.0)
-    step = jax.jit(bq.make_step(grid, th, poisson_solver(grid, "float64")), static_argnums=())
+    step = jax.jit(bq.make_step(grid, th, poisson_solver(grid, "float64")))
     rng = np.random.default_rng(0)
     z = jnp.zeros(grid.shape)
     f = bq.Flow(u=(z, z, z), p=z, T=jnp.asarray(rng.random(grid.shape)))

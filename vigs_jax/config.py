@@ -265,7 +265,10 @@ def _ratio(key_a: str, a: float, key_b: str, b: float) -> int:
     return k
 
 
-def _merge(defaults: dict, user: dict, prefix: str = "") -> dict:
+def _merge(defaults: dict, user: dict, prefix: str = "", check=None) -> dict:
+    """``defaults`` updated by ``user``: unknown keys and non-mappings refused, each user
+    leaf passed through ``check(key, leaf, value, default)`` (default :func:`_check_type`)."""
+    check = _check_type if check is None else check
     out = copy.deepcopy(defaults)
     for k, v in user.items():
         key = f"{prefix}{k}"
@@ -274,9 +277,9 @@ def _merge(defaults: dict, user: dict, prefix: str = "") -> dict:
         if isinstance(defaults[k], dict):
             if not isinstance(v, dict):
                 raise ConfigError(f"'{key}' must be a mapping, got {v!r}")
-            out[k] = _merge(defaults[k], v, key + ".")
+            out[k] = _merge(defaults[k], v, key + ".", check)
         else:
-            out[k] = _check_type(key, k, v, defaults[k])
+            out[k] = check(key, k, v, defaults[k])
     return out
 
 

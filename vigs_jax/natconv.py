@@ -30,7 +30,6 @@ Config (YAML; every key optional, defaults are Table II, Ra = 2.9e4)::
 """
 from __future__ import annotations
 
-import copy
 import datetime
 import math
 import time
@@ -40,7 +39,7 @@ from typing import Any
 import numpy as np
 import yaml
 
-from .config import CONFIG_DIR, ConfigError, _require
+from .config import CONFIG_DIR, ConfigError, _merge, _require
 
 NC_DEFAULTS: dict[str, Any] = {
     "name": "natconv",
@@ -59,48 +58,29 @@ _INT = {"ib_passes", "check_steps"}
 FORMAT = "vigs_jax-natconv"
 
 
-def _merge(defaults: dict, user: dict, prefix: str = "") -> dict:
-    out = copy.deepcopy(defaults)
-    for k, v in user.items():
-        key = prefix + k
-        if k not in defaults:
-            raise ConfigError(f"unknown key '{key}' (allowed here: {', '.join(defaults)})")
-        if isinstance(defaults[k], dict):
-            if not isinstance(v, dict):
-                raise ConfigError(f"'{key}' must be a mapping, got {v!r}")
-            out[k] = _merge(defaults[k], v, key + ".")
-        else:
-            out[k] = v
-    return out
-
-
-def _typed(raw: dict, defaults: dict, prefix: str = "") -> dict:
-    for k, v in raw.items():
-        key = prefix + k
-        if isinstance(defaults[k], dict):
-            _typed(v, defaults[k], key + ".")
-        elif k in _INT:
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or int(v) != v:
-                raise ConfigError(f"'{key}' must be an integer, got {v!r}")
-            raw[k] = int(v)
-        elif k in ("name", "precision"):
-            if not isinstance(v, str):
-                raise ConfigError(f"'{key}' must be a string, got {v!r}")
-        else:
-            if isinstance(v, str):      # PyYAML reads 5.0e6 (no exponent sign) as a string
-                try:
-                    v = float(v)
-                except ValueError:
-                    pass
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-                raise ConfigError(f"'{key}' must be a finite number, got {v!r}")
-            raw[k] = float(v)
-    return raw
+def _check_leaf(key: str, leaf: str, v: Any, default: Any) -> Any:
+    """One user value, typed (the ``check`` of :func:`config._merge`)."""
+    if leaf in _INT:
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or int(v) != v:
+            raise ConfigError(f"'{key}' must be an integer, got {v!r}")
+        return int(v)
+    if leaf in ("name", "precision"):
+        if not isinstance(v, str):
+            raise ConfigError(f"'{key}' must be a string, got {v!r}")
+        return v
+    if isinstance(v, str):      # PyYAML reads 5.0e6 (no exponent sign) as a string
+        try:
+            v = float(v)
+        except ValueError:
+            pass
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+        raise ConfigError(f"'{key}' must be a finite number, got {v!r}")
+    return float(v)
 
 
 def from_dict(user: dict | None = None) -> dict:
     """The validated config (defaults filled in); ConfigError names key, value and limit."""
-    raw = _typed(_merge(NC_DEFAULTS, user or {}), NC_DEFAULTS)
+    raw = _merge(NC_DEFAULTS, user or {}, check=_check_leaf)
     c, f, t, g, s = raw["container"], raw["fluid"], raw["temperature"], raw["grid"], raw["steady"]
     for key, v in (("container.radius", c["radius"]), ("container.height", c["height"]),
                    ("fluid.density", f["density"]), ("fluid.viscosity", f["viscosity"]),
@@ -239,7 +219,6 @@ def run(cfg: dict, out=None, progress: bool = True) -> dict:
     sf = bq.face_fractions(grid, solid)
     step = bq.make_step(grid, th, solve, solid=jax.numpy.asarray(solid), solid_faces=sf)
     s = cfg["steady"]
-    u_scale = nums["u_scale"]
     kappa = cfg["fluid"]["diffusivity"]
     dt0 = float(bq.stable_dt(grid, kappa, kappa, 0.0, safety=cfg["solver"]["safety"]))
     k = s["check_steps"]
@@ -411,10 +390,6 @@ def read(path) -> dict:
                    history={k: f["history"][k][()] for k in f["history"]})
     res["solid"] = cylinder_wall_fraction(grid, cfg["container"]["radius"], axis=1)
     return res
-
-
-def default_config() -> dict:
-    return copy.deepcopy(NC_DEFAULTS)
 
 
 __all__ = ["convection", "from_dict", "load", "numbers", "plane_fields", "read", "run"]
