@@ -1,10 +1,12 @@
 """Cost of the analysis kernels on a paper-bed snapshot (800 free + 208 layer spheres, float32).
 
-  * container-bounded Voronoi volumes (lattice + jump flooding) per snapshot at
-    lattice spacings d/4, d/6, d/8, single and vmapped in batches of 8;
+  * container-bounded Voronoi volumes per snapshot: the ray-cast estimator (the
+    default; single, and on two threads as `vigs analyze` runs it on CPU) and the
+    lattice estimator (jump flooding) at spacings d/4, d/6, d/8, single and vmapped
+    in batches of 8;
   * VWGI of one snapshot: 6 925 mesh points (0.8 d), 11 candidate h, 5 fields,
-    with the dense pair list and with the lattice-offset pairs (MeshLattice), and
-    the parts (pair lists, weights and W_t).
+    with the dense pair list and with the lattice slots (MeshLattice, the default),
+    and the parts (slots; W_t of every h by shells).
 
     python benchmarks/bench_analysis.py RUN.h5 [--snapshot K] [--json out.json]
 """
@@ -44,6 +46,28 @@ def main():
     d, R, H = sc["particles"]["diameter"], sc["container"]["radius"], sc["container"]["height"]
     rows = {}
     g32 = jnp.asarray(gen, jnp.float32)
+    from concurrent.futures import ThreadPoolExecutor
+
+    from vigs_jax.analysis import voronoi_rays
+
+    for m in (256, 1024):
+        rows[f"voronoi_rays{m}_ms"] = 1e3 * timed(jax.jit(partial(
+            voronoi_rays.ray_voronoi_volumes, n_cells=800, radius=R, y0=0.0, y1=H, directions=m)), g32)
+    rays = jax.jit(partial(voronoi_rays.ray_voronoi_volumes, n_cells=800, radius=R, y0=0.0, y1=H))
+    rows["voronoi_rays_ms"] = 1e3 * timed(rays, g32)
+    snaps = [jnp.asarray(np.concatenate([p, gen[800:]]), jnp.float32) for p in batch_pos]
+    jax.block_until_ready(rays(snaps[0]))
+    with ThreadPoolExecutor(2) as pool:
+        import time
+        best = np.inf
+        for _ in range(3):
+            t0 = time.perf_counter()
+            list(pool.map(lambda g: jax.block_until_ready(rays(g)), snaps))
+            best = min(best, (time.perf_counter() - t0) / len(snaps))
+    rows["voronoi_rays_2threads_ms_per_snapshot"] = 1e3 * best
+    print(f"voronoi rays 256 / 512 (default) / 1024: {rows['voronoi_rays256_ms']:.1f} / "
+          f"{rows['voronoi_rays_ms']:.1f} / {rows['voronoi_rays1024_ms']:.1f} ms; default on 2 threads "
+          f"{rows['voronoi_rays_2threads_ms_per_snapshot']:.1f} ms/snapshot", flush=True)
     for n in (4, 6, 8):
         lat = voronoi.make_lattice(R, 0.0, H, d / n, d)
         one = jax.jit(partial(voronoi.voronoi_volumes, lat))
@@ -66,15 +90,11 @@ def main():
     lattice = vwgi.MeshLattice(np.asarray(mesh, np.float64), 0.8 * d, float(hs.max()))
     rows["vwgi_lattice_ms"] = 1e3 * timed(jax.jit(lambda x, v, y: vwgi.interpolate_on_lattice(lattice, x, v, y, hs)),
                                           x, vol, vals)
-    rows["vwgi_lattice_pairs_ms"] = 1e3 * timed(jax.jit(lattice.pairs), x)
+    rows["vwgi_lattice_slots_ms"] = 1e3 * timed(jax.jit(lattice.slots), x)
     rows["lattice_pair_slots"] = int(len(lattice.offsets) * x.shape[0])
-    pairs = lattice.pairs(x)
-
-    def wt(v):
-        w = vwgi.weights(pairs, v, hs)
-        return jax.ops.segment_sum(w, pairs.point, num_segments=mesh.shape[0] + 1)
-
-    rows["vwgi_weights_and_wt_ms"] = 1e3 * timed(jax.jit(wt), vol)
+    pt, r2 = jax.jit(lattice.slots)(x)
+    rows["vwgi_wt_by_shells_ms"] = 1e3 * timed(jax.jit(lambda p, r, v: vwgi._wt_by_shells(lattice, p, r, v, hs)),
+                                               pt, r2, vol)
     print(json.dumps(rows, indent=1), flush=True)
     if args.json:
         meta = machine_meta(run=args.run, snapshot=args.snapshot)

@@ -165,5 +165,7 @@ def test_cli_analyze_bad_input(settled, tmp_path):
     _, path, _ = settled
     with pytest.raises(SystemExit, match=r"--voronoi-cells = 1.0 is out of range: must be >= 2 cells per d"):
         main(["analyze", str(path), "--voronoi-cells", "1", "--out", str(tmp_path)])
+    with pytest.raises(SystemExit, match=r"--voronoi-directions = 10 is out of range: must be >= 64 rays per cell"):
+        main(["analyze", str(path), "--voronoi-directions", "10", "--out", str(tmp_path)])
     with pytest.raises(SystemExit, match=r"fewer than 2 snapshots at t >= 5.0 s \(run ends at 0.04"):
         main(["analyze", str(path), "--from", "5", "--out", str(tmp_path)])

@@ -167,6 +167,10 @@ def test_pdf_matches_numpy_histogram():
     w = v > 0
     ref_w, _ = np.histogram(v[w & (v <= 2)], bins=bins, density=True)
     np.testing.assert_allclose(np.asarray(kinematics.pdf(v, bins, w)[1]), ref_w, rtol=1e-12)
+    # the traced (jax) path and the eager (numpy) path count alike, edges included
+    v[0, :3] = [-2.0, 2.0, 0.25]
+    traced = jax.jit(lambda a, b: kinematics.pdf(a, bins, b)[1])(v, w)
+    np.testing.assert_allclose(np.asarray(traced), kinematics.pdf(v, bins, w)[1], rtol=1e-12)
 
 
 def test_statistics_jit_and_vmap_over_a_batch_of_runs():
@@ -210,7 +214,9 @@ def test_cube_statistics_against_a_loop():
                 assert std[t, kk] == pytest.approx(c[t, sel].std(ddof=1))
 
 
-def test_lattice_pairs_equal_the_dense_pair_list(scene):
+@pytest.mark.parametrize("dense_limit", [vwgi.DENSE_LIMIT, 0])  # dense final sum, and through the slots
+def test_lattice_pairs_equal_the_dense_pair_list(scene, dense_limit, monkeypatch):
+    monkeypatch.setattr(vwgi, "DENSE_LIMIT", dense_limit)
     pts, vol, mesh = scene
     lat = vwgi.MeshLattice(mesh, 0.8 * D, float(HS.max()))
     fast = lat.pairs(jnp.asarray(pts))

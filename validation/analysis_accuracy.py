@@ -1,12 +1,15 @@
 """Accuracy of the analysis kernels on real paper-bed snapshots -> docs/analysis_accuracy.json.
 
-  * Voronoi: the lattice estimator's per-cell error against voro++ clipped to the
-    cylinder (free spheres), for lattice spacings d/3 ... d/8, with and without
-    splitting the cells cut by a bisector, and its time per snapshot;
+  * Voronoi: the ray-cast estimator's (the default) and the lattice estimator's
+    per-cell error against voro++ clipped to the cylinder (free spheres): rays for
+    256 ... 1024 directions per cell (refined cells 8192 or 16384), lattices for
+    spacings d/3 ... d/8, with and without splitting the cells cut by a bisector;
+    each with its time per snapshot (float32);
   * VWGI: the jitted pair-list version against the brute-force O(N M H) one, and
     the distribution of |1 - W_t| at the mesh points inside the bed.
 
     python validation/analysis_accuracy.py RUN.h5 [RUN2.h5 ...] [--snapshots 400 1000 1500]
+        [--only rays|lattice|vwgi ...]   (the other sections of the JSON are kept)
 """
 from __future__ import annotations
 
@@ -16,12 +19,16 @@ import time
 from functools import partial
 
 
+_SECTIONS = {"voronoi_rays": "rays", "voronoi": "lattice", "vwgi": "vwgi"}
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("runs", nargs="+")
     ap.add_argument("--snapshots", type=int, nargs="+", default=[400, 1000, -1])
     ap.add_argument("--json", default="docs/analysis_accuracy.json")
-    ap.add_argument("--vwgi-only", action="store_true", help="skip the Voronoi table")
+    ap.add_argument("--only", nargs="+", choices=["rays", "lattice", "vwgi"], default=["rays", "lattice", "vwgi"],
+                    help="sections to compute (the others are kept from an existing JSON)")
     args = ap.parse_args()
 
     import vigs_jax  # noqa: F401
@@ -31,9 +38,18 @@ def main():
     import numpy as np
     import yaml
 
-    from vigs_jax.analysis import voronoi, vwgi
+    import os
 
-    out = {"voronoi": [], "vwgi": []}
+    from vigs_jax.analysis import voronoi, voronoi_rays, vwgi
+
+    out = {"voronoi_rays": [], "voronoi": [], "vwgi": []}
+    if os.path.exists(args.json):
+        with open(args.json) as fh:
+            old = json.load(fh)
+        out.update({k: v for k, v in old.items() if k not in _SECTIONS or _SECTIONS[k] not in args.only})
+        for key in _SECTIONS:
+            if _SECTIONS[key] in args.only:
+                out[key] = []
     for run in args.runs:
         with h5py.File(run, "r") as f:
             raw = yaml.safe_load(f.attrs["config"])
@@ -46,11 +62,24 @@ def main():
         for k, pos, vel, wy in snaps:
             gen = np.concatenate([pos, sites + np.array([0, wy, 0])])
             ex = voronoi.exact_voronoi_volumes(gen, R, 0.0, H)
-            for cells in (() if args.vwgi_only else (3, 4, 6, 8)):
+            g32 = jnp.asarray(gen, jnp.float32)
+            for m, m2 in (((256, 8192), (512, 8192), (512, 16384), (1024, 16384)) if "rays" in args.only else ()):
+                fn = jax.jit(partial(voronoi_rays.ray_voronoi_volumes, n_cells=n, radius=R, y0=0.0, y1=H,
+                                     directions=m, refine_directions=m2))
+                v, over = fn(g32)
+                t0 = time.perf_counter()
+                jax.block_until_ready(fn(g32))
+                dt = time.perf_counter() - t0
+                rel = np.abs(np.asarray(v) - ex[:n]) / ex[:n]
+                row = {"run": run, "snapshot": k, "directions": m, "refine_directions": m2, "overflow": bool(over),
+                       "mean": float(rel.mean()), "p95": float(np.percentile(rel, 95)),
+                       "p99": float(np.percentile(rel, 99)), "max": float(rel.max()), "ms": 1e3 * dt}
+                out["voronoi_rays"].append(row)
+                print(json.dumps(row), flush=True)
+            for cells in ((3, 4, 6, 8) if "lattice" in args.only else ()):
                 lat = voronoi.make_lattice(R, 0.0, H, d / cells, d)
                 for split in (False, True):
                     fn = jax.jit(partial(voronoi.voronoi_volumes, lat, split=split))
-                    g32 = jnp.asarray(gen, jnp.float32)
                     v = np.asarray(fn(g32))
                     t0 = time.perf_counter()
                     jax.block_until_ready(fn(g32))
@@ -61,6 +90,8 @@ def main():
                            "p99": float(np.percentile(rel, 99)), "max": float(rel.max()), "ms": 1e3 * dt}
                     out["voronoi"].append(row)
                     print(json.dumps(row), flush=True)
+            if "vwgi" not in args.only:
+                continue
             # VWGI on this snapshot with the exact volumes
             mesh = vwgi.cylinder_mesh(R, 0.0, H, 0.8 * d)
             hs = vwgi.h_candidates(d)

@@ -156,7 +156,10 @@ def cmd_analyze(args) -> int:
     for fpath in files:
         if not os.path.exists(fpath):
             raise SystemExit(f"vigs: {fpath}: no such run file")
-    for key, value, ok, limit in (("--voronoi-cells", args.voronoi_cells, args.voronoi_cells >= 2, ">= 2 cells per d"),
+    for key, value, ok, limit in (("--voronoi-cells", args.voronoi_cells,
+                                   args.voronoi_cells is None or args.voronoi_cells >= 2, ">= 2 cells per d"),
+                                  ("--voronoi-directions", args.voronoi_directions, args.voronoi_directions >= 64,
+                                   ">= 64 rays per cell"),
                                   ("--field-cycles", args.field_cycles, args.field_cycles >= 1, ">= 1"),
                                   ("--c-crit", args.c_crit, 0 <= args.c_crit < 1, "in [0, 1)")):
         if not ok:
@@ -167,7 +170,8 @@ def cmd_analyze(args) -> int:
         say(f"analysing {fpath}")
         try:
             results.append(analyze_run(fpath, t_from=args.t_from, field_cycles=args.field_cycles,
-                                       voronoi_spacing_d=1.0 / args.voronoi_cells, c_crit=args.c_crit))
+                                       voronoi_directions=args.voronoi_directions, c_crit=args.c_crit,
+                                       voronoi_spacing_d=None if args.voronoi_cells is None else 1.0 / args.voronoi_cells))
         except ValueError as e:  # e.g. a window with no snapshots
             raise SystemExit(f"vigs: {e}")
     os.makedirs(args.out, exist_ok=True)
@@ -262,7 +266,10 @@ def main(argv=None) -> int:
     a.add_argument("--out", default="analysis", help="output folder (default ./analysis)")
     a.add_argument("--from", dest="t_from", type=float, help="start of the window [s] (default: last 200 cycles)")
     a.add_argument("--field-cycles", type=int, default=40, help="cycles of VWGI fields (default 40)")
-    a.add_argument("--voronoi-cells", type=float, default=6.0, help="Voronoi lattice cells per d (default 6)")
+    a.add_argument("--voronoi-directions", type=int, default=512,
+                   help="rays per Voronoi cell of the default ray-cast estimator (default 512)")
+    a.add_argument("--voronoi-cells", type=float, default=None,
+                   help="use the lattice Voronoi estimator with this many cells per d instead (e.g. 6)")
     a.add_argument("--c-crit", type=float, default=0.1,
                    help="critical time-averaged volume fraction (VWGI, Eq. 14) of the bed mask (default 0.1)")
     a.add_argument("-q", "--quiet", action="store_true")

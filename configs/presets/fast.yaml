@@ -2,7 +2,7 @@
 # DEM dt = t_c/10 (the validated limit, rounded down to divide the series interval:
 # 0.83 t_c/10 at Table I), fluid grid d/3, a fluid step every 5 DEM steps
 # (dt_f ~ 1.7e-4 s at Table I materials), float32. Measured cost and error against the
-# finest settings: docs/speed_accuracy.md. Analysis: `vigs analyze --voronoi-cells 4`.
+# finest settings: docs/speed_accuracy.md. Analysis: `vigs analyze --voronoi-directions 256`.
 dt_per_collision: 10
 config:
   fluid: {cells_per_diameter: 3, coupling_interval: 5}

@@ -2,8 +2,8 @@
 
 Every function except :func:`cube_statistics` is written with jax.numpy on
 fixed-shape outputs (selections are weights, not boolean indexing), so it jits
-and vmaps over a batch of runs (tested); called with numpy arrays it returns jax
-arrays. Histogram bins are static (numpy) arguments.
+and vmaps over a batch of runs (tested); called eagerly it returns jax arrays
+(:func:`pdf`: numpy). Histogram bins are static (numpy) arguments.
 
 Conventions (all functions take plain arrays, numpy or jax):
   * snapshots: times t (T,) [s], positions x and velocities v (T, N, 3) [m, m/s];
@@ -43,9 +43,13 @@ def pdf(values, bins, weights=None):
     """(bin centres, density) of ``values`` (any shape) over static ``bins`` (edges).
 
     ``weights`` (same shape, e.g. a 0/1 selection) make it a weighted density; an
-    empty selection gives zeros. Values outside the bins are not counted.
+    empty selection gives zeros. Values outside the bins are not counted. Outside a
+    jit or vmap trace it runs in numpy (same bins, same counts: tested): eager jax
+    compiled every primitive per shape, 10 s of a 100 s ``vigs analyze`` (measured).
     """
     bins = np.asarray(bins, float)
+    if not any(isinstance(a, jax.core.Tracer) for a in (values, weights)):
+        return _pdf_numpy(np.asarray(values), bins, None if weights is None else np.asarray(weights))
     v = jnp.asarray(values).ravel()
     w = jnp.ones_like(v) if weights is None else jnp.broadcast_to(jnp.asarray(weights, v.dtype), jnp.shape(values)).ravel()
     k = jnp.searchsorted(jnp.asarray(bins, v.dtype), v, side="right") - 1
@@ -55,6 +59,18 @@ def pdf(values, bins, weights=None):
     total = jnp.sum(counts)
     dens = counts / jnp.where(total > 0, total, 1.0) / jnp.asarray(np.diff(bins), v.dtype)
     return 0.5 * (bins[1:] + bins[:-1]), dens
+
+
+def _pdf_numpy(values, bins, weights):
+    v = values.ravel()
+    w = np.ones_like(v, dtype=float) if weights is None else np.broadcast_to(np.asarray(weights, float),
+                                                                            values.shape).ravel()
+    k = np.searchsorted(bins, v, side="right") - 1
+    k = np.where(v == bins[-1], len(bins) - 2, k)
+    ok = (k >= 0) & (k < len(bins) - 1)
+    counts = np.bincount(k[ok], weights=w[ok], minlength=len(bins) - 1)
+    total = counts.sum()
+    return 0.5 * (bins[1:] + bins[:-1]), counts / (total if total > 0 else 1.0) / np.diff(bins)
 
 
 def phase_weights(t, frequency: float, phases=PAPER_PHASES, tol: float = 1e-3):

@@ -1,7 +1,8 @@
 """The paper's analysis of one run file (Sec. II B, III, IV, V; Figs. 4-17): ``vigs analyze``.
 
 :func:`analyze_run` reads a run, computes the container-bounded Voronoi volume
-of every sphere in the snapshots it needs (jitted, vmapped in batches), the
+of every sphere in the snapshots it needs (jitted; threads on CPU, vmapped batches
+on accelerators), the
 discrete-particle statistics, and the VWGI fields over the last
 ``field_cycles`` cycles, and returns plain numpy arrays and a dict of key
 scalars (:func:`key_scalars`). Figures are drawn by
@@ -18,7 +19,7 @@ from functools import partial
 
 import numpy as np
 
-from . import convection, kinematics, series, voronoi, vwgi
+from . import convection, kinematics, series, voronoi, voronoi_rays, vwgi
 
 
 def _read(path):
@@ -47,15 +48,35 @@ def _read(path):
     return out
 
 
-def analyze_run(path, t_from: float | None = None, field_cycles: int = 40, voronoi_spacing_d: float = 1 / 6,
-                mesh_spacing_d: float = 0.8, c_crit: float = 0.1, batch: int = 8, progress=None) -> dict:
+def _threaded(fn, items, parallel: bool):
+    """fn over items, in order; on CPU on as many threads as cores. XLA's CPU programs
+    for one snapshot leave the second core mostly idle, and jax releases the GIL while
+    they run (measured: 54 against 72 ms per Voronoi snapshot on 2 cores)."""
+    import os
+    from concurrent.futures import ThreadPoolExecutor
+
+    workers = min(os.cpu_count() or 1, 8) if parallel else 1
+    if workers == 1:
+        return map(fn, items)
+    pool = ThreadPoolExecutor(workers)
+    try:
+        return list(pool.map(fn, items))
+    finally:
+        pool.shutdown()
+
+
+def analyze_run(path, t_from: float | None = None, field_cycles: int = 40, voronoi_spacing_d: float | None = None,
+                voronoi_directions: int = 512, mesh_spacing_d: float = 0.8, c_crit: float = 0.1, batch: int = 8,
+                progress=None) -> dict:
     """Every analysis of the paper on run file ``path``; returns a dict of numpy arrays.
 
     t_from: start of the statistics window [s] (default: the last 200 cycles, but
       not the first half of a run shorter than that).
     field_cycles: cycles at the end of the window used for the VWGI fields (paper: 40).
-    voronoi_spacing_d: Voronoi lattice spacing in d (default d/6: every cell within
-      2 % of voro++ on the paper bed, docs/analysis.md).
+    voronoi_directions: rays per Voronoi cell (default 512: every cell within 1 % of
+      voro++ on the dry and immersed paper beds, docs/analysis.md), the default estimator.
+    voronoi_spacing_d: if given, the lattice estimator with this spacing in d instead
+      (d/6: every cell within 2 %).
     c_crit: critical time-averaged volume fraction of the bed mask.
     """
     import jax
@@ -85,22 +106,32 @@ def analyze_run(path, t_from: float | None = None, field_cycles: int = 40, voron
     need = np.flatnonzero(at_phase | in_field)
 
     # ---- Voronoi volumes of the snapshots needed ------------------------------
-    lat = voronoi.make_lattice(R, 0.0, height, voronoi_spacing_d * d, d)
-    vol_fn = jax.jit(jax.vmap(partial(voronoi.voronoi_volumes, lat)))
     n = x_w.shape[1]
-    vols = np.full((len(t_w), n), np.nan)
-    for s in range(0, len(need), batch):
-        idx = need[s:s + batch]
+    on_cpu = jax.default_backend() == "cpu"
+    per = 1 if on_cpu else batch  # CPU: single snapshots on threads; accelerators: vmapped batches
+    if voronoi_spacing_d is None:
+        one = voronoi_rays.make_ray_voronoi(n, R, 0.0, height, directions=voronoi_directions, batched=per > 1)
+    else:
+        lat = voronoi.make_lattice(R, 0.0, height, voronoi_spacing_d * d, d)
+        one = jax.jit(jax.vmap(partial(voronoi.voronoi_volumes, lat)) if per > 1 else
+                      partial(voronoi.voronoi_volumes, lat))
+    vol_fn = one if per > 1 else (lambda g: one(g[0])[None])
+
+    def generators(idx):
         gen = x_w[idx]
         if layer:
             sites = r["wall_sites"][None] + np.array([0.0, 1.0, 0.0]) * r["wall_y"][win][idx][:, None, None]
             gen = np.concatenate([gen, sites], axis=1)
-        pad = batch - len(idx)
-        if pad:
-            gen = np.concatenate([gen, np.repeat(gen[-1:], pad, axis=0)])
-        vols[idx] = np.asarray(vol_fn(jnp.asarray(gen)))[: len(idx), :n]
-        if progress:
-            progress(f"voronoi {min(s + batch, len(need))}/{len(need)}")
+        if len(idx) < per:
+            gen = np.concatenate([gen, np.repeat(gen[-1:], per - len(idx), axis=0)])
+        return np.asarray(vol_fn(jnp.asarray(gen)))[: len(idx), :n]
+
+    vols = np.full((len(t_w), n), np.nan)
+    chunks = [need[s:s + per] for s in range(0, len(need), per)]
+    for j, (idx, v) in enumerate(zip(chunks, _threaded(generators, chunks, on_cpu))):
+        vols[idx] = v
+        if progress and (j + 1) % max(1, 64 // per) == 0:
+            progress(f"voronoi {min((j + 1) * per, len(need))}/{len(need)}")
     c_w = np.asarray(voronoi.volume_fraction(vols, 0.5 * d))
     t_voronoi = time.perf_counter() - tic
 
@@ -190,11 +221,12 @@ def analyze_run(path, t_from: float | None = None, field_cycles: int = 40, voron
     yv = np.concatenate(vals, axis=-1)
     lattice = vwgi.MeshLattice(mesh, mesh_spacing_d * d, float(hs.max()))
     interp = jax.jit(lambda x, v, y: vwgi.interpolate_on_lattice(lattice, x, v, y, hs))
-    f_all, wt_all = [], []
-    for j, k in enumerate(fi):
-        res = interp(jnp.asarray(x_w[k]), jnp.asarray(vols[k]), jnp.asarray(yv[j]))
-        f_all.append(np.asarray(res.values))
-        wt_all.append(np.asarray(res.wt))
+
+    def field(j):
+        res = interp(jnp.asarray(x_w[fi[j]]), jnp.asarray(vols[fi[j]]), jnp.asarray(yv[j]))
+        return np.asarray(res.values), np.asarray(res.wt)
+
+    f_all, wt_all = zip(*_threaded(field, range(len(fi)), on_cpu)) if len(fi) else ([], [])
     f_all, wt_all = np.stack(f_all), np.stack(wt_all)  # (K, M, k), (K, M)
     c_mean = f_all[..., names.index("C")].mean(axis=0)
     bed = vwgi.bed_mask(c_mean, c_crit)
@@ -229,7 +261,8 @@ def analyze_run(path, t_from: float | None = None, field_cycles: int = 40, voron
     pc, pd, pci, pdi = convection.momentum_transfer(u_k, c_k, rho_p, above)
     out.update(p_c=pc, p_d=pd, p_c_field=pci, p_d_field=pdi)
     out["timing_s"] = {"voronoi": t_voronoi, "total": time.perf_counter() - tic,
-                       "voronoi_snapshots": int(len(need)), "vwgi_snapshots": int(len(fi))}
+                       "voronoi_snapshots": int(len(need)), "vwgi_snapshots": int(len(fi)),
+                       "voronoi_retries": int(getattr(one, "retries", 0))}
     return out
 
 

@@ -1,8 +1,10 @@
 """Voronoi volumes of the spheres, bounded by the container (paper Eq. 19, Sec. II B).
 
-Two implementations of the same quantity, the volume of the set of points of the
-container (r <= R about the Y axis, y0 <= y <= y1) closer to sphere i than to any
-other generator:
+The volume of the set of points of the container (r <= R about the Y axis,
+y0 <= y <= y1) closer to sphere i than to any other generator. The analyses'
+default estimator is the ray-cast one (:mod:`vigs_jax.analysis.voronoi_rays`,
+within 1 % per cell at a third of the d/6 lattice's cost); this module holds the
+lattice estimator and the exact reference:
 
 * :func:`voronoi_volumes` -- jittable, static shapes. The container is sampled by
   a cubic lattice of spacing ``s``; every lattice point gets its nearest

@@ -145,8 +145,9 @@ class MeshLattice:
     """A cubic mesh (from :func:`cylinder_mesh`) with its lattice structure (host, static).
 
     Lets every sphere enumerate the mesh points within the cutoff as fixed
-    offsets from its nearest lattice node, so the pair list needs neither the
-    dense point-sphere distances nor a compaction, and cannot overflow.
+    offsets from its nearest lattice node (sorted by length, so the slots within
+    a smaller h are a prefix), so the pairs need neither the dense point-sphere
+    distances nor a compaction, and cannot overflow.
     """
 
     def __init__(self, points, spacing: float, cutoff: float):
@@ -157,36 +158,116 @@ class MeshLattice:
         if np.max(np.abs(ijk * spacing + self.origin - pts)) > 1e-6 * spacing:
             raise ValueError("MeshLattice: the mesh points are not on a cubic lattice of the given spacing")
         reach = cutoff / spacing + math.sqrt(3.0) / 2.0  # node-to-sphere distance is at most s sqrt(3)/2
-        self.pad = int(math.ceil(reach))
+        # one node of margin: nearest nodes up to one spacing outside the mesh's box stay exact
+        self.pad = int(math.ceil(reach)) + 1
+        self.top = ijk.max(axis=0) + 1
         k = np.arange(-self.pad, self.pad + 1)
         offs = np.stack(np.meshgrid(k, k, k, indexing="ij"), -1).reshape(-1, 3)
-        self.offsets = offs[np.linalg.norm(offs, axis=1) <= reach]
+        norm = np.linalg.norm(offs, axis=1)
+        order = np.argsort(norm, kind="stable")
+        keep = norm[order] <= reach
+        self.offsets, self.offset_norm = offs[order][keep], norm[order][keep]
         shape = ijk.max(axis=0) + 1 + 2 * self.pad
         lookup = np.full(shape, -1, np.int64)
         lookup[tuple((ijk + self.pad).T)] = np.arange(len(pts))
         self.shape, self.lookup = tuple(int(n) for n in shape), lookup.reshape(-1)
 
+    def prefix(self, h: float) -> int:
+        """Number of leading offsets that can reach a mesh point within ``h`` [m] of a sphere."""
+        return int(np.searchsorted(self.offset_norm, h / self.spacing + math.sqrt(3.0) / 2.0 + 1e-9, side="right"))
+
+    def slots(self, x):
+        """(point (N, K) int32, r2 (N, K)) for spheres x (N, 3) [m] and the K offsets: the mesh
+        point of each slot (M where none or beyond the cutoff) and its squared distance [m^2]."""
+        dt = x.dtype
+        m = len(self.points)
+        base = jnp.round((x - jnp.asarray(self.origin, dt)) / self.spacing).astype(jnp.int32)
+        # inside the margin no slot leaves the lookup box (and none wraps into another row)
+        base = jnp.clip(base, -1, jnp.asarray(self.top, jnp.int32))
+        # node - sphere, so r2 needs no gather of mesh coordinates
+        delta = jnp.asarray(self.origin, dt) + base.astype(dt) * self.spacing - x
+        sh = self.shape
+        o = self.offsets
+        oflat = jnp.asarray((o[:, 0] * sh[1] + o[:, 1]) * sh[2] + o[:, 2], jnp.int32)
+        b = base + self.pad
+        flat = ((b[:, 0] * sh[1] + b[:, 1]) * sh[2] + b[:, 2])[:, None] + oflat[None]
+        pt = jnp.asarray(self.lookup, jnp.int32)[flat]  # -1 where no mesh point
+        r2 = jnp.sum((delta[:, None, :] + jnp.asarray(o * self.spacing, dt)[None]) ** 2, axis=-1)
+        return jnp.where((pt >= 0) & (r2 <= self.cutoff**2), pt, m), r2
+
     def pairs(self, x) -> Pairs:
         """All (mesh point, sphere) pairs within the cutoff: (N K,) entries, K offsets."""
-        dt = x.dtype
         m, n = len(self.points), x.shape[0]
-        base = jnp.round((x - jnp.asarray(self.origin, dt)) / self.spacing).astype(jnp.int32) + self.pad
-        node = jnp.clip(base[:, None, :] + jnp.asarray(self.offsets, jnp.int32)[None], 0,
-                        jnp.asarray(self.shape, jnp.int32) - 1)
-        flat = (node[..., 0] * self.shape[1] + node[..., 1]) * self.shape[2] + node[..., 2]
-        pt = jnp.asarray(self.lookup, jnp.int32)[flat]  # (N, K), -1 where no mesh point
-        r2 = jnp.sum((jnp.asarray(self.points, dt)[jnp.maximum(pt, 0)] - x[:, None, :]) ** 2, axis=-1)
-        ok = (pt >= 0) & (r2 <= self.cutoff**2)
+        pt, r2 = self.slots(x)
+        ok = pt < m
         particle = jnp.broadcast_to(jnp.arange(n, dtype=jnp.int32)[:, None], pt.shape)
-        return Pairs(jnp.where(ok, pt, m).reshape(-1), jnp.where(ok, particle, n).reshape(-1),
+        return Pairs(pt.reshape(-1), jnp.where(ok, particle, n).reshape(-1),
                      jnp.where(ok, r2, jnp.inf).reshape(-1), jnp.sum(ok), jnp.array(False))
 
 
+# above this many point-sphere distances the final sum goes through the slots, not a dense matrix
+DENSE_LIMIT = 1 << 25
+
+
+def _wt_by_shells(lattice: MeshLattice, pt, r2, vol, hs):
+    """W_t(h) (M, H) for every candidate h from the slots, shell by shell: the slots of
+    offsets between the reach of h_{g-1} and h_g only contribute to h_g, ..., h_max, so
+    each shell evaluates only those (2.9x fewer exponentials than every h on every slot)."""
+    m = len(lattice.points)
+    dt = r2.dtype
+    hj = jnp.asarray(hs, dt)
+    support = (4.0 / 3.0) * math.pi * hj**3
+    wt = jnp.zeros((m + 1, len(hs)), dt)
+    lo = 0
+    for g in range(len(hs)):
+        hi = lattice.prefix(float(hs[g])) if g < len(hs) - 1 else pt.shape[1]
+        if hi <= lo:
+            continue
+        hk, r2g = hj[g:], r2[:, lo:hi, None]
+        w = jnp.where(r2g <= hk * hk, vol[:, None, None] / support[g:] * jnp.exp(-r2g / (2.0 * hk * hk)), 0.0)
+        wt = wt.at[pt[:, lo:hi].reshape(-1), g:].add(w.reshape(-1, len(hs) - g))
+        lo = hi
+    return wt[:m]
+
+
 def interpolate_on_lattice(lattice: MeshLattice, x, vol, values, hs, normalise: bool = False) -> Interpolation:
-    """:func:`interpolate` on a :class:`MeshLattice` (its cutoff >= max(hs)); no capacity."""
+    """:func:`interpolate` on a :class:`MeshLattice` (its cutoff >= max(hs)); no capacity.
+
+    W_t for the candidates is summed over the lattice slots (:func:`_wt_by_shells`); the
+    field at the chosen h is one dense (M, N) weight matrix times the values when
+    M N <= :data:`DENSE_LIMIT` (a matrix product instead of a scatter-add: 5 ms against
+    38 ms on the paper bed, measured), else a scatter-add over the slots.
+    """
     if lattice.cutoff < float(np.max(hs)) * (1 - 1e-12):
         raise ValueError(f"MeshLattice cutoff = {lattice.cutoff:g} m is below the largest h = {np.max(hs):g} m")
-    return _interpolate_pairs(lattice.pairs(x), len(lattice.points), vol, values, hs, normalise)
+    hs = np.asarray(hs, np.float64)
+    if np.any(np.diff(hs) <= 0):
+        raise ValueError("interpolate_on_lattice: the candidate h must increase")
+    m, n = len(lattice.points), x.shape[0]
+    dt = x.dtype
+    # barriers: keep XLA from fusing the slot gathers into the shells' scatters and the
+    # W_t sums into the dense pass (each fusion recomputed work, measured)
+    pt, r2 = jax.lax.optimization_barrier(lattice.slots(x))
+    wt_all = jax.lax.optimization_barrier(_wt_by_shells(lattice, pt, r2, vol, hs))
+    best = jnp.argmin(jnp.abs(1.0 - wt_all), axis=1)
+    hj = jnp.asarray(hs, dt)
+    h = hj[best]
+    inv2h2, inv_support = 1.0 / (2.0 * h * h), 1.0 / ((4.0 / 3.0) * math.pi * h**3)
+    yv = values * vol[:, None]
+    if m * n <= DENSE_LIMIT:
+        mesh = jnp.asarray(lattice.points, dt)
+        d2 = jnp.sum((mesh[:, None, :] - x[None, :, :]) ** 2, axis=-1)  # (M, N)
+        w = jnp.where(d2 <= (h * h)[:, None], jnp.exp(-d2 * inv2h2[:, None]), 0.0) * inv_support[:, None]
+        f = w @ yv
+    else:
+        table = jnp.concatenate([jnp.stack([inv2h2, inv_support, h * h], 1), jnp.zeros((1, 3), dt)])[pt]
+        w = jnp.where(r2 <= table[..., 2], table[..., 1] * jnp.exp(-r2 * table[..., 0]), 0.0)  # (N, K)
+        f = jax.ops.segment_sum((w[..., None] * yv[:, None, :]).reshape(-1, yv.shape[1]), pt.reshape(-1),
+                                num_segments=m + 1)[:m]
+    wt = jnp.take_along_axis(wt_all, best[:, None], axis=1)[:, 0]
+    if normalise:
+        f = f / jnp.maximum(wt, 1e-30)[:, None]
+    return Interpolation(f, wt, h, jnp.array(False))
 
 
 def interpolate_bruteforce(mesh, x, vol, values, hs, normalise: bool = False):
