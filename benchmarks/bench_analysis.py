@@ -5,8 +5,9 @@
     lattice estimator (jump flooding) at spacings d/4, d/6, d/8, single and vmapped
     in batches of 8;
   * VWGI of one snapshot: 6 925 mesh points (0.8 d), 11 candidate h, 5 fields,
-    with the dense pair list and with the lattice slots (MeshLattice, the default),
-    and the parts (slots; W_t of every h by shells).
+    with the dense pair list, with the lattice slots (MeshLattice) in one program,
+    and as the slots and the sums in two programs (as `vigs analyze` calls it), and
+    the parts (slots; W_t of every h by shells).
 
     python benchmarks/bench_analysis.py RUN.h5 [--snapshot K] [--json out.json]
 """
@@ -90,6 +91,9 @@ def main():
     lattice = vwgi.MeshLattice(np.asarray(mesh, np.float64), 0.8 * d, float(hs.max()))
     rows["vwgi_lattice_ms"] = 1e3 * timed(jax.jit(lambda x, v, y: vwgi.interpolate_on_lattice(lattice, x, v, y, hs)),
                                           x, vol, vals)
+    slots = jax.jit(lattice.slots)
+    sums = jax.jit(lambda p, r, x, v, y: vwgi.interpolate_on_slots(lattice, p, r, x, v, y, hs))
+    rows["vwgi_two_programs_ms"] = 1e3 * timed(lambda x, v, y: sums(*slots(x), x, v, y), x, vol, vals)
     rows["vwgi_lattice_slots_ms"] = 1e3 * timed(jax.jit(lattice.slots), x)
     rows["lattice_pair_slots"] = int(len(lattice.offsets) * x.shape[0])
     pt, r2 = jax.jit(lattice.slots)(x)

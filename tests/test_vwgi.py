@@ -231,6 +231,11 @@ def test_lattice_pairs_equal_the_dense_pair_list(scene, dense_limit, monkeypatch
     f, wt, h = vwgi.interpolate_bruteforce(mesh, pts, vol, vals, HS)
     np.testing.assert_allclose(np.asarray(a.values), f, atol=1e-12 * np.abs(f).max())
     np.testing.assert_array_equal(np.asarray(a.h), h)
+    # the same as two programs (slots, then the sums), as vigs analyze calls it
+    pt, r2 = jax.jit(lat.slots)(jnp.asarray(pts))
+    b = jax.jit(lambda p, r, x, v, y: vwgi.interpolate_on_slots(lat, p, r, x, v, y, HS))(
+        pt, r2, jnp.asarray(pts), jnp.asarray(vol), jnp.asarray(vals))
+    np.testing.assert_array_equal(np.asarray(b.values), np.asarray(a.values))
     with pytest.raises(ValueError, match="cutoff"):
         vwgi.interpolate_on_lattice(vwgi.MeshLattice(mesh, 0.8 * D, D), jnp.asarray(pts), jnp.asarray(vol),
                                     jnp.asarray(vals), HS)

@@ -220,7 +220,10 @@ def analyze_run(path, t_from: float | None = None, field_cycles: int = 40, voron
         names += ["Power_t", "Power_d", "Power_b"]
     yv = np.concatenate(vals, axis=-1)
     lattice = vwgi.MeshLattice(mesh, mesh_spacing_d * d, float(hs.max()))
-    interp = jax.jit(lambda x, v, y: vwgi.interpolate_on_lattice(lattice, x, v, y, hs))
+    # slots and sums as two programs: 2x faster on CPU than one (vwgi.interpolate_on_slots)
+    slots = jax.jit(lattice.slots)
+    sums = jax.jit(lambda pt, r2, x, v, y: vwgi.interpolate_on_slots(lattice, pt, r2, x, v, y, hs))
+    interp = lambda x, v, y: sums(*slots(x), x, v, y)  # noqa: E731
 
     def field(j):
         res = interp(jnp.asarray(x_w[fi[j]]), jnp.asarray(vols[fi[j]]), jnp.asarray(yv[j]))

@@ -236,18 +236,34 @@ def interpolate_on_lattice(lattice: MeshLattice, x, vol, values, hs, normalise: 
     W_t for the candidates is summed over the lattice slots (:func:`_wt_by_shells`); the
     field at the chosen h is one dense (M, N) weight matrix times the values when
     M N <= :data:`DENSE_LIMIT` (a matrix product instead of a scatter-add: 5 ms against
-    38 ms on the paper bed, measured), else a scatter-add over the slots.
+    38 ms on the paper bed, measured), else a scatter-add over the slots. Pure, one
+    program; :func:`interpolate_on_slots` is the same after ``lattice.slots(x)``.
     """
+    _check_lattice(lattice, hs)
+    # barrier: keep XLA from fusing the slot gathers into the shells' scatters
+    return interpolate_on_slots(lattice, *jax.lax.optimization_barrier(lattice.slots(x)), x, vol, values, hs,
+                                normalise)
+
+
+def _check_lattice(lattice: MeshLattice, hs):
     if lattice.cutoff < float(np.max(hs)) * (1 - 1e-12):
         raise ValueError(f"MeshLattice cutoff = {lattice.cutoff:g} m is below the largest h = {np.max(hs):g} m")
-    hs = np.asarray(hs, np.float64)
-    if np.any(np.diff(hs) <= 0):
+    if np.any(np.diff(np.asarray(hs, np.float64)) <= 0):
         raise ValueError("interpolate_on_lattice: the candidate h must increase")
+
+
+def interpolate_on_slots(lattice: MeshLattice, pt, r2, x, vol, values, hs, normalise: bool = False) -> Interpolation:
+    """:func:`interpolate_on_lattice` from the slots ``pt, r2 = lattice.slots(x)``.
+
+    Jitted as a program of its own (slots computed by another), it is 2x faster on
+    XLA's CPU backend than the two in one program (measured on the paper bed: 1 + 23
+    against 45 ms; an optimization barrier between them did not help), so
+    ``vigs analyze`` calls it this way.
+    """
+    _check_lattice(lattice, hs)
+    hs = np.asarray(hs, np.float64)
     m, n = len(lattice.points), x.shape[0]
     dt = x.dtype
-    # barriers: keep XLA from fusing the slot gathers into the shells' scatters and the
-    # W_t sums into the dense pass (each fusion recomputed work, measured)
-    pt, r2 = jax.lax.optimization_barrier(lattice.slots(x))
     wt_all = jax.lax.optimization_barrier(_wt_by_shells(lattice, pt, r2, vol, hs))
     best = jnp.argmin(jnp.abs(1.0 - wt_all), axis=1)
     hj = jnp.asarray(hs, dt)
