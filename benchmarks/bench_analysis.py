@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import time
 from functools import partial
 
 from _timing import best_time, machine_meta  # benchmarks/ is on sys.path when run as a script
@@ -59,7 +60,6 @@ def main():
     snaps = [jnp.asarray(np.concatenate([p, gen[800:]]), jnp.float32) for p in batch_pos]
     jax.block_until_ready(rays(snaps[0]))
     with ThreadPoolExecutor(2) as pool:
-        import time
         best = np.inf
         for _ in range(3):
             t0 = time.perf_counter()

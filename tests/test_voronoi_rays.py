@@ -108,6 +108,8 @@ def test_chunk_size_does_not_change_the_volumes(bed, chunk):
     ref, _ = _vol(pts, neighbours=12, refine_directions=1024, chunk=32)
     v, _ = _vol(pts, neighbours=12, refine_directions=1024, chunk=chunk)
     np.testing.assert_allclose(v, ref, rtol=1e-12)
+    with pytest.raises(ValueError, match="chunk = 0 is out of range: must be >= 1"):
+        _vol(pts, chunk=0)
 
 
 def test_layer_generators_bound_the_free_cells(bed):

@@ -225,6 +225,8 @@ def ray_voronoi_volumes(points, n_cells: int, radius: float, y0: float, y1: floa
     than ``candidates`` allow, and its volume may be too large). Pure, static shapes;
     jit with the integer arguments static, vmap over snapshots.
     """
+    if int(chunk) < 1:
+        raise ValueError(f"Voronoi refine chunk = {chunk} is out of range: must be >= 1")
     dt = points.dtype
     g = points.shape[0]
     k = min(int(neighbours), g - 1)
@@ -233,8 +235,6 @@ def ray_voronoi_volumes(points, n_cells: int, radius: float, y0: float, y1: floa
         ok = jnp.ones_like(ok)
     vol = _volume(rho)
     elongated = ok & (jnp.max(rho, axis=1) > ELONGATED * jnp.min(rho, axis=1))
-    if int(chunk) == 0:
-        return vol, jnp.any(~ok | elongated).astype(jnp.int32)
     b = min(int(chunk), n_cells)
     dirs1 = jnp.asarray(sphere_directions(int(directions)), dt)
     dirs2 = jnp.asarray(sphere_directions(int(refine_directions)), dt)

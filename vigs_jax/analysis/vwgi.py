@@ -239,8 +239,8 @@ def interpolate_on_lattice(lattice: MeshLattice, x, vol, values, hs, normalise: 
     38 ms on the paper bed, measured), else a scatter-add over the slots. Pure, one
     program; :func:`interpolate_on_slots` is the same after ``lattice.slots(x)``.
     """
-    _check_lattice(lattice, hs)
-    # barrier: keep XLA from fusing the slot gathers into the shells' scatters
+    # the barrier keeps XLA from fusing the slot gathers into the shells' scatters (45
+    # against 50 ms, measured); two programs (interpolate_on_slots) do better still
     return interpolate_on_slots(lattice, *jax.lax.optimization_barrier(lattice.slots(x)), x, vol, values, hs,
                                 normalise)
 
@@ -257,8 +257,8 @@ def interpolate_on_slots(lattice: MeshLattice, pt, r2, x, vol, values, hs, norma
 
     Jitted as a program of its own (slots computed by another), it is 2x faster on
     XLA's CPU backend than the two in one program (measured on the paper bed: 1 + 23
-    against 45 ms; an optimization barrier between them did not help), so
-    ``vigs analyze`` calls it this way.
+    against 45 ms with an optimization barrier between them), so ``vigs analyze``
+    calls it this way.
     """
     _check_lattice(lattice, hs)
     hs = np.asarray(hs, np.float64)
