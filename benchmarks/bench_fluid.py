@@ -5,7 +5,8 @@ cylinder's bounding box) the script builds the immersed model with the 1008
 spheres of a settled paper bed (800 free + 208 layer) and times, after a warm-up:
 
   * the fluid step alone (both projections, the IB work, forces) -> cell-updates/s;
-  * one coupled step (15 DEM steps + the fluid step) -> wall s per simulated s;
+  * one coupled step (15 DEM steps + the fluid step, as the driver runs them) ->
+    wall s per simulated s; also with the coupling as a cond in every DEM step;
   * at the finest grid, the parts of the fluid step.
 
     python benchmarks/bench_fluid.py [--packing RUN.h5] [--grids 3 5 8] [--json out.json]
@@ -55,11 +56,14 @@ def main():
         fluid = jax.jit(lambda s: dem.fluid_step(s, params))
         t_fluid = best_time(fluid, state)
         t_dem = best_time(jax.jit(lambda s: jax.lax.fori_loop(0, n_c, lambda _, x: dem.dry.step(x, params), s)), state)
-        t_coupled = best_time(coupled, state)
+        # the driver's path: the coupling tested once per block (Immersed.advance_steps)
+        t_coupled = best_time(jax.jit(lambda s: dem.advance_steps(s, params, n_c)), state)
+        t_cond = best_time(coupled, state)  # a cond in every DEM step
         cells = dem.grid.size
         dt_f = float(cfg.params.dt) * n_c
         row = {"cells_per_diameter": cpd, "grid": list(dem.grid.shape), "cells": cells,
                "fluid_step_ms": 1e3 * t_fluid, "dem_15_steps_ms": 1e3 * t_dem, "coupled_step_ms": 1e3 * t_coupled,
+               "coupled_step_cond_per_step_ms": 1e3 * t_cond,
                "cell_updates_per_s": cells / t_fluid, "wall_s_per_sim_s": t_coupled / dt_f}
         print(json.dumps(row), flush=True)
         rows.append(row)
@@ -71,7 +75,6 @@ def main():
         solve = poisson_solver(g, "float32")
         cov = ib.cover(g, x, dem.scene.radius)
         s_p, a, b = ib.rigid_moments(g, cov, x, v, w)
-        s_p, a, b = s_p.reshape(g.shape), a.reshape(g.shape + (3,)), b.reshape(g.shape + (3,))
         co = ib.correction_coefficients(g, s_p, a, b, h.s_wall)
         rho, nu, dt_f = params.fluid_density, params.viscosity, params.dt * n_c
         tests = {

@@ -11,7 +11,7 @@ import pytest
 from vigs_jax.fluid import cases, ib
 from vigs_jax.fluid import navier_stokes as ns
 from vigs_jax.fluid.grid import Grid, divergence, enforce_walls, gradient
-from vigs_jax.fluid.pressure import poisson_solver, project
+from vigs_jax.fluid.pressure import jax_cfd_solver, poisson_solver, project
 
 
 def _random_field(grid, seed=0):
@@ -21,7 +21,7 @@ def _random_field(grid, seed=0):
 
 @pytest.mark.parametrize("periodic", [(False, False, False), (True, False, True), (True, True, True)])
 def test_poisson_solver_equals_dense_least_squares(periodic):
-    """jax-cfd's fast diagonalisation inverts div(grad) exactly (brute-force dense solve)."""
+    """The fast diagonalisation inverts div(grad) exactly (brute-force dense solve)."""
     g = Grid((5, 4, 3), 0.1, periodic=periodic)
     n = g.size
     op = np.zeros((n, n))
@@ -34,6 +34,9 @@ def test_poisson_solver_equals_dense_least_squares(periodic):
     ref = np.linalg.lstsq(op, rhs, rcond=None)[0]
     got = np.asarray(poisson_solver(g, "float64")(jnp.asarray(rhs.reshape(g.shape)))).ravel()
     assert np.allclose(got - got.mean(), ref - ref.mean(), atol=1e-10 * np.abs(ref).max())
+    # and the same numbers as jax-cfd's own pseudoinverse (its tensordot order)
+    cfd = np.asarray(jax_cfd_solver(g, "float64")(jnp.asarray(rhs.reshape(g.shape)))).ravel()
+    np.testing.assert_allclose(got, cfd, rtol=0, atol=1e-12 * np.abs(cfd).max())
 
 
 def test_projection_is_divergence_free_and_idempotent():
@@ -61,6 +64,110 @@ def test_advection_is_conservative_and_tvd():
     assert abs(wz.mean() - w.mean()) < 1e-13
     assert wz.min() > -1e-12 and wz.max() < 1.0 + 1e-12
     assert np.ptp(wz[0, :, 0]) > 0.9  # still a profile, not smeared flat
+
+
+def _ghost_value(a, c, idx, periodic):
+    """a[idx] of velocity component c with the module's ghost rules, point by point."""
+    sign, idx = 1.0, list(idx)
+    for ax in range(3):
+        n, i = a.shape[ax], idx[ax]
+        if periodic[ax]:
+            idx[ax] = i % n
+        elif ax == c:  # face-located: zero at faces 0 and n, odd mirror about them
+            if i == n:
+                return 0.0
+            if i > n:
+                sign, idx[ax] = -sign, 2 * n - i
+            elif i < 0:
+                sign, idx[ax] = -sign, -i
+        elif i < 0 or i >= n:  # centre-located: odd mirror about the wall
+            sign, idx[ax] = -sign, (-1 - i if i < 0 else 2 * n - 1 - i)
+    return sign * a[tuple(idx)]
+
+
+def _predictor_brute_force(u, g, nu, dt, vmax):
+    """u + dt (-div(u u) + nu lap u) point by point in numpy (reference)."""
+    u = [np.asarray(c) for c in u]
+    val = lambda c, i: _ghost_value(u[c], c, i, g.periodic)  # noqa: E731
+
+    def vl(dm, dp):
+        den = abs(dm) + abs(dp)
+        return (dm * abs(dp) + abs(dm) * dp) / den if den > 0 else 0.0
+
+    def face(q, v):  # q = values at the offsets -2..+1 around the face
+        left, right = q[1] + 0.5 * vl(q[1] - q[0], q[2] - q[1]), q[2] - 0.5 * vl(q[2] - q[1], q[3] - q[2])
+        return left if v >= 0 else right
+
+    def off(i, ax, k):
+        j = list(i)
+        j[ax] += k
+        return tuple(j)
+
+    out = []
+    for c in range(3):
+        new = np.empty(g.shape)
+        for i in np.ndindex(*g.shape):
+            acc = nu * (sum(val(c, off(i, a, 1)) + val(c, off(i, a, -1)) for a in range(3)) - 6 * val(c, i)) / g.dx**2
+            for d in range(3):
+                def flux(j):
+                    if d == c:  # at the centre between faces j and j+1
+                        v = np.clip(0.5 * (val(c, j) + val(c, off(j, c, 1))), -vmax, vmax)
+                        return v * face([val(c, off(j, c, k)) for k in (-1, 0, 1, 2)], v)
+                    v = np.clip(0.5 * (val(d, j) + val(d, off(j, c, -1))), -vmax, vmax)  # lower d-face of j
+                    return v * face([val(c, off(j, d, k)) for k in (-2, -1, 0, 1)], v)
+                if d == c:
+                    acc -= (flux(i) - flux(off(i, c, -1))) / g.dx
+                else:
+                    acc -= (flux(off(i, d, 1)) - flux(i)) / g.dx
+            new[i] = u[c][i] + dt * acc
+        out.append(new)
+    return enforce_walls(tuple(jnp.asarray(a) for a in out), g)
+
+
+@pytest.mark.parametrize("periodic", [(False, False, False), (True, False, True)])
+def test_predictor_equals_point_by_point_reference(periodic):
+    """The sliced, once-padded predictor against the stencils written out per point,
+    walls and periodic seams included, with the advecting velocity capped."""
+    g = Grid((6, 7, 5), 0.1, periodic=periodic)
+    u = _random_field(g, 5)
+    nu, dt, vmax = 0.02, 0.02, 1.2
+    got = ns.predictor(u, g, nu, dt, cfl_cap=vmax * dt / g.dx)
+    want = _predictor_brute_force(u, g, nu, dt, vmax)
+    for a, b in zip(got, want):
+        np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize("periodic", [(False, False, False), (True, False, True)])
+def test_stress_density_equals_point_by_point_reference(periodic):
+    """rho (nu lap U - grad p) at the centres from the padded fields against the
+    stencils written out per point (lap U averaged from the two faces)."""
+    g = Grid((6, 7, 5), 0.1, periodic=periodic)
+    u = _random_field(g, 6)
+    p = np.random.default_rng(7).normal(size=g.shape)
+    rho, nu = 900.0, 0.03
+    un = [np.asarray(c) for c in u]
+
+    def lap(c, i):
+        nb = 0.0
+        for a in range(3):
+            for k in (1, -1):
+                j = list(i)
+                j[a] += k
+                nb += _ghost_value(un[c], c, j, g.periodic)
+        return (nb - 6 * _ghost_value(un[c], c, i, g.periodic)) / g.dx**2
+
+    def pv(i):  # even ghosts at walls, wrap on periodic axes
+        return p[tuple(k % n if per else min(max(k, 0), n - 1) for k, n, per in zip(i, g.shape, g.periodic))]
+
+    got = ib.stress_density(u, jnp.asarray(p), g, rho, nu)
+    for c in range(3):
+        want = np.empty(g.shape)
+        for i in np.ndindex(*g.shape):
+            hi, lo = list(i), list(i)
+            hi[c] += 1
+            lo[c] -= 1
+            want[i] = rho * (nu * 0.5 * (lap(c, i) + lap(c, hi)) - (pv(hi) - pv(lo)) / (2 * g.dx))
+        np.testing.assert_allclose(np.asarray(got[c]), want, rtol=0, atol=1e-9 * np.abs(want).max())
 
 
 def test_closed_box_energy_decays_and_stays_solenoidal():
@@ -107,7 +214,7 @@ def test_correction_imposes_rigid_motion_inside():
     v, w = jnp.asarray([[0.1, -0.2, 0.3]]), jnp.asarray([[1.0, 2.0, -0.5]])
     cov = ib.cover(g, x, r)
     s, a, b = ib.rigid_moments(g, cov, x, v, w)
-    coeffs = ib.correction_coefficients(g, s.reshape(g.shape), a.reshape(g.shape + (3,)), b.reshape(g.shape + (3,)))
+    coeffs = ib.correction_coefficients(g, s, a, b)
     u = ib.correct_velocity(_random_field(g), g, coeffs)
     for c in range(3):
         pts = g.mesh(c)

@@ -181,3 +181,24 @@ def test_amplitude_ramp_is_smooth_and_consistent():
     assert y[0] == 0.0 and v[0] == 0.0
     late = t > 0.04
     np.testing.assert_allclose(y[late], 0.004 * np.sin(2 * np.pi * 50 * t[late]), atol=1e-12)
+
+
+@pytest.mark.parametrize("start, k", [(7, 25), (7, 3), (0, 30)])
+def test_block_of_steps_equals_step_by_step(immersed, start, k):
+    """advance_steps (one coupling test per block) = k calls of step (a cond per
+    step), from an unaligned start: the same spheres and fluid to round-off (XLA
+    fuses the two programs differently: 4e-16 N in the forces, float64)."""
+    cfg, path, res = immersed
+    dem = build(cfg.scene)
+    params = jax.tree_util.tree_map(jnp.asarray, cfg.params)
+    s0 = jax.jit(lambda s: jax.lax.fori_loop(0, start, lambda _, x: dem.step(x, params), s))(res.state)
+    want = jax.jit(lambda s: jax.lax.fori_loop(0, k, lambda _, x: dem.step(x, params), s))(s0)
+    got = jax.jit(lambda s: dem.advance_steps(s, params, k))(s0)
+    assert int(got.step) == int(want.step) == int(s0.step) + k
+    close = lambda a, b: np.testing.assert_allclose(  # noqa: E731
+        np.asarray(a), np.asarray(b), rtol=0, atol=1e-11 * float(np.abs(np.asarray(b)).max()))
+    close(got.pos, want.pos)
+    close(got.vel, want.vel)
+    close(got.hydro.force, want.hydro.force)
+    for a, b in zip(got.hydro.u, want.hydro.u):
+        close(a, b)

@@ -34,7 +34,7 @@ from jax_md import dataclasses
 
 from .dem.model import DEM, ERR_CFL, ERR_FLUID_NONFINITE, State
 from .fluid import ib, navier_stokes
-from .fluid.grid import Grid, divergence, laplacian_velocity, to_centers
+from .fluid.grid import Grid, divergence, padded_velocity, to_centers
 from .fluid.pressure import poisson_solver, project
 
 
@@ -111,6 +111,26 @@ class Immersed(DEM):
         return jax.lax.cond(state.step % self.n_couple == 0, lambda s: self.fluid_step(s, params),
                             lambda s: s, state)
 
+    def advance_steps(self, state: State, params, k: int) -> State:
+        """``k`` DEM steps with the fluid step after every step whose count is a
+        multiple of the coupling interval: the same operations as ``k`` calls of
+        :meth:`step` (tested bit-identical), but the coupling test is not a ``cond``
+        in every DEM step. XLA copied the fluid arrays through the untaken branch of
+        each per-step ``cond``: 248-251 ms against 195-207 ms per coupled step at d/8
+        (2 cores, side by side). Forward runs only (dynamic trip counts); gradients
+        go through :meth:`step` (sensitivity.py)."""
+        n = self.n_couple
+        dem_steps = lambda s, m: jax.lax.fori_loop(0, m, lambda _, x: self.dem_step(x, params), s)  # noqa: E731
+        first = n - state.step % n  # the first coupling comes after this many steps (1..n)
+        head = jnp.minimum(first, k)
+        count = jnp.where(first <= k, (k - first) // n + 1, 0)  # couplings in this block
+
+        def interval(i, s):
+            s = self.fluid_step(s, params)
+            return dem_steps(s, jnp.minimum(n, k - first - i * n))  # up to the next coupling or the end
+
+        return jax.lax.fori_loop(0, count, interval, dem_steps(state, head))
+
     def couple_batched(self, state: State, params) -> State:
         # The step count is the same in every member: test it once (unbatched), so
         # that the vmapped fluid step runs only on coupling steps, not as a select.
@@ -160,7 +180,7 @@ class Immersed(DEM):
 def fluid_fraction(grid: Grid, cov, s_wall, s_p=None):
     """alpha = 1 - min(sum_p s_p + s_wall, 1) per cell; ``s_p``: the summed sphere
     fractions if already scattered (else from ``cov``)."""
-    s_p = ib.scatter(grid, cov, cov.s).reshape(grid.shape) if s_p is None else s_p
+    s_p = ib.scatter(grid, cov, cov.s) if s_p is None else s_p
     return 1.0 - jnp.minimum(s_p + s_wall, 1.0)
 
 
@@ -188,12 +208,11 @@ def ib_fluid_step(grid: Grid, h: Hydro, x, v, w, radius: float, rho, nu, dt, n_f
     solve = poisson_solver(grid, str(x.dtype))
     cov = ib.cover(grid, x, radius)
     s_p, a, b = ib.rigid_moments(grid, cov, x, v, w)
-    s_p, a, b = s_p.reshape(grid.shape), a.reshape(grid.shape + (3,)), b.reshape(grid.shape + (3,))
     n = x.shape[0] if n_force is None else n_force
-    lap = laplacian_velocity(h.u, grid)  # shared by the force and the viscous term
+    pu = padded_velocity(h.u, grid)  # shared by the force and the predictor
     f, t = ib.hydro_force(grid, jax.tree_util.tree_map(lambda q: q[:n], cov),
-                          ib.stress_density(h.u, h.p, grid, rho, nu, lap))
-    u, p = navier_stokes.step(h.u, grid, solve, nu, dt, body, lap=lap)
+                          ib.stress_density(h.u, h.p, grid, rho, nu, pu))
+    u, p = navier_stokes.step(h.u, grid, solve, nu, dt, body, pu=pu)
     coeffs = ib.correction_coefficients(grid, s_p, a, b, h.s_wall)
     alpha = fluid_fraction(grid, cov, h.s_wall, s_p)
     source = (alpha - h.alpha) / dt if ddt_voidfraction else None

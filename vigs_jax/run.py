@@ -73,12 +73,15 @@ def _blocks(dem: DEM, steps_per_series: int, series_per_snap: int, batched: bool
         wall = jax.vmap(lambda s, p: dem.wall_offset(s.phase, p)[0])
         series_extra, snap_extra = jax.vmap(dem.series_extras), jax.vmap(dem.snapshot_extras)
     else:
-        step, ke, ke_rot = dem.step, dem.kinetic_energy, dem.rotational_energy
+        ke, ke_rot = dem.kinetic_energy, dem.rotational_energy
         wall = lambda s, p: dem.wall_offset(s.phase, p)[0]  # noqa: E731
         series_extra, snap_extra = dem.series_extras, dem.snapshot_extras
 
     def series_block(s, p):
-        s = jax.lax.fori_loop(0, steps_per_series, lambda _, x: step(x, p), s)
+        if batched:
+            s = jax.lax.fori_loop(0, steps_per_series, lambda _, x: step(x, p), s)
+        else:
+            s = dem.advance_steps(s, p, steps_per_series)
         rec = {"ke": ke(s, p), "ke_rot": ke_rot(s, p), "counts": s.counts, **series_extra(s, p)}
         return s.set(counts=jnp.zeros_like(s.counts)), rec
 

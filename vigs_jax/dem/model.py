@@ -342,9 +342,18 @@ class DEM:
 
     def step(self, state: State, params) -> State:
         """One DEM step (pure; jit, vmap and grad apply)."""
+        return self.couple(self.dem_step(state, params), params)
+
+    def dem_step(self, state: State, params) -> State:
+        """:meth:`step` without the after-step coupling hook."""
         state = self.kick_drift(state, params)
         state = self.maybe_rebuild(state, params)
-        return self.couple(self.force_kick(state, params), params)
+        return self.force_kick(state, params)
+
+    def advance_steps(self, state: State, params, k: int) -> State:
+        """``k`` (static) calls of :meth:`step` (the driver's inner loop; an immersed
+        scene overrides it to test the coupling once per block, not per step)."""
+        return jax.lax.fori_loop(0, k, lambda _, s: self.step(s, params), state)
 
     # ---- forces ---------------------------------------------------------------
     def evaluate(self, state: State, params) -> State:

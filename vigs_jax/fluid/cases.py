@@ -101,7 +101,8 @@ def periodic_array(phi: float = 0.064, cells: int = 16, visc_number: float = 0.1
 
     h, _ = jax.jit(lambda hh: jax.lax.scan(body_fn, hh, None, length=steps))(h)
     u_mean = float(jnp.mean(h.u[0]))  # superficial velocity (volume average over the cell)
-    v_cells = float(jnp.sum(ib.cover(grid, x, a).s > 0)) * grid.cell_volume
+    cov = ib.cover(grid, x, a)
+    v_cells = float(jnp.sum((cov.s > 0) & (cov.flat < grid.size))) * grid.cell_volume
     f_stress = float(h.force[0, 0]) + rho * g * v_cells
     mu = rho * nu
     stokes = 6.0 * math.pi * mu * a * u_mean

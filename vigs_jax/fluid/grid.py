@@ -82,21 +82,27 @@ class Grid:
 FACE, ODD, EVEN = "face", "odd", "even"
 
 
+def ghost_sources(n: int, w: int, periodic: bool, kind: str):
+    """The rule of each ghost index along one axis of size ``n``: a list of
+    ``(dst, src, sign)`` with a[dst] = sign a[src] for dst in -w..-1 and n..n+w-1
+    (``src`` None: the ghost is zero). Module docstring rules."""
+    out = []
+    for dst in list(range(-w, 0)) + list(range(n, n + w)):
+        if periodic:
+            out.append((dst, dst % n, 1.0))
+        elif kind == FACE:  # walls at faces 0 and n, odd mirror about them
+            out.append((dst, None, 0.0) if dst == n else (dst, -dst if dst < 0 else 2 * n - dst, -1.0))
+        else:
+            out.append((dst, -1 - dst if dst < 0 else 2 * n - 1 - dst, -1.0 if kind == ODD else 1.0))
+    return out
+
+
 def pad(a: jnp.ndarray, axis: int, periodic: bool, kind: str, w: int = 2) -> jnp.ndarray:
     """``a`` with ``w`` ghost layers on both sides of ``axis`` (module docstring rules)."""
-    n = a.shape[axis]
     take = lambda i: jax.lax.slice_in_dim(a, i, i + 1, axis=axis)  # noqa: E731
-    if periodic:
-        lo = [take((n - w + m) % n) for m in range(w)]
-        hi = [take(m % n) for m in range(w)]
-    elif kind == FACE:  # walls at faces 0 and n, odd mirror about them
-        lo = [-take(w - m) for m in range(w)]
-        hi = [jnp.zeros_like(take(0))] + [-take(n - m) for m in range(1, w)]
-    else:
-        sign = -1.0 if kind == ODD else 1.0
-        lo = [sign * take(w - 1 - m) for m in range(w)]
-        hi = [sign * take(n - 1 - m) for m in range(w)]
-    return jnp.concatenate(lo + [a] + hi, axis=axis)
+    parts = [(sign * take(src) if src is not None else jnp.zeros_like(take(0)))
+             for _, src, sign in ghost_sources(a.shape[axis], w, periodic, kind)]
+    return jnp.concatenate(parts[:w] + [a] + parts[w:], axis=axis)
 
 
 def view(ap: jnp.ndarray, k: int, axis: int, n: int, w: int = 2) -> jnp.ndarray:
@@ -117,6 +123,40 @@ def velocity_kind(component: int, axis: int) -> str:
     return FACE if component == axis else ODD
 
 
+GHOST = 3  # ghost layers of a padded field: the limited flux at a face reads i-2..i+1,
+#           and at a centre j (faces j, j+1) j-1..j+2
+
+
+def padded(a: jnp.ndarray, grid: Grid, kinds, w: int = GHOST) -> jnp.ndarray:
+    """``a`` with ``w`` ghost layers on both sides of every axis, ``kinds[axis]``
+    giving each axis's ghost rule; corners follow by applying the rules in turn.
+
+    The result is materialised once (an optimization barrier). Without it XLA
+    pushes every stencil's slices back through the concatenates and fuses whole
+    flux computations into them, evaluating them per output with branches: the
+    d/8 predictor took 180-230 ms that way against 28-37 ms with the barrier
+    (120x160x120, float32, 2 cores, measured side by side).
+    """
+    for axis in range(3):
+        a = pad(a, axis, grid.periodic[axis], kinds[axis], w)
+    # (a chain of concatenates: 2.6-3.7 ms per component at d/8, against 11-12 ms for a
+    # zero pad or a zero array updated in place slab by slab)
+    return jax.lax.optimization_barrier(a)
+
+
+def padded_velocity(u, grid: Grid, w: int = GHOST) -> tuple:
+    """The three face components, each :func:`padded` with its velocity ghost kinds."""
+    return tuple(padded(u[c], grid, [velocity_kind(c, a) for a in range(3)], w) for c in range(3))
+
+
+def window(ap: jnp.ndarray, base, extra=(0, 0, 0), w: int = GHOST) -> jnp.ndarray:
+    """``a[i + base]`` for i over the interior (plus ``extra[axis]`` more points at
+    the upper end of each axis) from ``ap``, ``a`` padded by ``w`` on every axis."""
+    n = [m - 2 * w for m in ap.shape]
+    start = [w + b for b in base]
+    return jax.lax.slice(ap, start, [s0 + k + e for s0, k, e in zip(start, n, extra)])
+
+
 def divergence(u, grid: Grid) -> jnp.ndarray:
     """Cell-centred divergence of a face field u = (u0, u1, u2) [1/s]."""
     out = 0.0
@@ -134,16 +174,24 @@ def gradient(p: jnp.ndarray, grid: Grid) -> tuple:
     return tuple(out)
 
 
-def laplacian_velocity(u, grid: Grid) -> tuple:
-    """Seven-point Laplacian of each velocity component with no-slip ghosts [1/(m s)]."""
-    out = []
-    for c in range(3):
-        acc = -6.0 * u[c]
-        for a in range(3):
-            kind = velocity_kind(c, a)
-            acc = acc + shift(u[c], 1, a, grid.periodic[a], kind) + shift(u[c], -1, a, grid.periodic[a], kind)
-        out.append(acc / grid.dx**2)
-    return tuple(out)
+def laplacian_velocity(u, grid: Grid, pu=None) -> tuple:
+    """Seven-point Laplacian of each velocity component with no-slip ghosts [1/(m s)].
+
+    ``pu``: :func:`padded_velocity` of ``u`` if already built."""
+    pu = padded_velocity(u, grid) if pu is None else pu
+    return tuple(laplacian_window(pu[c]) / grid.dx**2 for c in range(3))
+
+
+def laplacian_window(ap, base=(0, 0, 0), extra=(0, 0, 0), w: int = GHOST):
+    """Seven-point sum sum_a (a[i+e_a] + a[i-e_a]) - 6 a[i] (no 1/dx^2) at ``i + base``,
+    from an array padded on every axis by ``w`` (see :func:`window`)."""
+    acc = -6.0 * window(ap, base, extra, w)
+    for a in range(3):
+        for k in (1, -1):
+            off = list(base)
+            off[a] += k
+            acc = acc + window(ap, off, extra, w)
+    return acc
 
 
 def enforce_walls(u, grid: Grid) -> tuple:

@@ -25,10 +25,11 @@ from __future__ import annotations
 import math
 from typing import NamedTuple
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .grid import EVEN, FACE, Grid, enforce_walls, laplacian_velocity, shift
+from .grid import EVEN, Grid, enforce_walls, laplacian_window, pad, padded, padded_velocity, view, window
 
 _VERTS = np.array([[sx, sy, sz] for sx in (-0.5, 0.5) for sy in (-0.5, 0.5) for sz in (-0.5, 0.5)])
 
@@ -43,7 +44,8 @@ class Cover(NamedTuple):
 
     flat: (P, M) int32 flat cell index (grid.size where outside the grid).
     rel: (P, M, 3) cell centre minus sphere centre [m] (unwrapped).
-    s: (P, M) solid fraction of each cell due to this sphere.
+    s: (P, M) solid fraction of each cell due to this sphere (also computed for
+      entries outside the grid, which every use drops through ``flat``).
     """
 
     flat: jnp.ndarray
@@ -92,8 +94,10 @@ def cover(grid: Grid, centers, radius: float) -> Cover:
     flat = (wrapped[0] * grid.shape[1] + wrapped[1]) * grid.shape[2] + wrapped[2]
     flat = jnp.where(inside, flat, grid.size).astype(jnp.int32)
     h = jnp.asarray(_VERTS * dx, centers.dtype)
-    s = jnp.mean(segment_inside(rel, h, radius), axis=-1)
-    return Cover(flat=flat, rel=rel, s=jnp.where(inside, s, 0.0))
+    # s is not masked by ``inside``: the flat index already drops those entries,
+    # and XLA fused the mask's index arithmetic into each of the seven scatters
+    # that read s (6 ms each at d/8, jax.profiler), barrier or not.
+    return Cover(flat=flat, rel=rel, s=jnp.mean(segment_inside(rel, h, radius), axis=-1))
 
 
 def cylinder_wall_fraction(grid: Grid, radius: float, axis: int = 1, samples: int = 64) -> np.ndarray:
@@ -116,41 +120,51 @@ def cylinder_wall_fraction(grid: Grid, radius: float, axis: int = 1, samples: in
 
 
 def scatter(grid: Grid, cov: Cover, values) -> jnp.ndarray:
-    """Sum per-entry ``values`` (P, M[, k]) into a flat cell field (size[, k])."""
-    extra = values.shape[2:]
-    out = jnp.zeros((grid.size + 1,) + extra, values.dtype)
-    out = out.at[cov.flat.reshape(-1)].add(values.reshape((-1,) + extra))
-    return out[:-1]
+    """Sum per-entry ``values`` (P, M) into a cell field (grid shape); entries
+    outside the grid (flat index = grid.size) are dropped."""
+    out = jnp.zeros((grid.size,), values.dtype).at[cov.flat.reshape(-1)].add(values.reshape(-1), mode="drop")
+    return out.reshape(grid.shape)
 
 
 def rigid_moments(grid: Grid, cov: Cover, centers, vel, omega):
-    """Cell fields S (shape), A (shape + (3,)), B (shape + (3,)) of the correction."""
-    s = cov.s[..., None]
+    """Cell fields S (grid shape), A and B (3-tuples of grid-shaped arrays) of the correction.
+
+    One scatter per field into its own array: a single 7-wide scatter into
+    (size + 1, 7) and the slices taken from it cost ~4x more at d/8 (measured
+    36-40 against 9-10 ms), the channel-last copies being the difference.
+    """
     a_p = vel - jnp.cross(omega, centers)  # v_p - omega_p x x_p, (P, 3)
-    vals = jnp.concatenate([cov.s[..., None], s * a_p[:, None, :], s * omega[:, None, :]], axis=-1)
-    f = scatter(grid, cov, vals).reshape(grid.shape + (7,))
-    return f[..., 0], f[..., 1:4], f[..., 4:7]
+    s = cov.s
+    a = tuple(scatter(grid, cov, s * a_p[:, None, k]) for k in range(3))
+    b = tuple(scatter(grid, cov, s * omega[:, None, k]) for k in range(3))
+    return scatter(grid, cov, s), a, b
+
+
+def _face_avg(q, grid: Grid, axis: int):
+    """Mean of the two cells either side of each lower face along ``axis`` (even
+    ghost at a wall), from one materialised single-axis padding (see grid.padded)."""
+    n = q.shape[axis]
+    qp = jax.lax.optimization_barrier(pad(q, axis, grid.periodic[axis], EVEN, 1))
+    return 0.5 * (view(qp, 0, axis, n, 1) + view(qp, -1, axis, n, 1))
 
 
 def correction_coefficients(grid: Grid, s_cells, a_cells, b_cells, s_wall=None):
     """Per face component c: (T_c, R_c) with the correction U_c <- (1 - T_c) U_c + R_c.
 
-    s_cells, a_cells, b_cells: from :func:`rigid_moments` (grid shape, + (3,));
+    s_cells, a_cells, b_cells: from :func:`rigid_moments` (grid shape; 3-tuples of it);
     s_wall: static wall fraction or None. T = min(S_p + S_wall, 1) on the face and
     R = S_p (A + B x x_face)_c, rescaled by 1/(S_p + S_wall) where the solids
     overlap. Computed once per fluid step and reused by every correction pass.
     """
     out = []
     for c in range(3):
-        per = grid.periodic[c]
-        face_avg = lambda q: 0.5 * (q + shift(q, -1, c, per, EVEN))  # noqa: E731
-        sp = face_avg(s_cells)
-        sw = 0.0 if s_wall is None else face_avg(s_wall)
-        a = face_avg(a_cells[..., c])
+        sp = _face_avg(s_cells, grid, c)
+        sw = 0.0 if s_wall is None else _face_avg(s_wall, grid, c)
         c1, c2 = (c + 1) % 3, (c + 2) % 3
         # (B x x)_c from 1-D coordinates broadcast over the grid (no grid-sized constant)
         x1, x2 = (_coord(grid, ax, c, s_cells.dtype) for ax in (c1, c2))
-        rig = a + face_avg(b_cells[..., c1]) * x2 - face_avg(b_cells[..., c2]) * x1
+        rig = _face_avg(a_cells[c], grid, c) + _face_avg(b_cells[c1], grid, c) * x2 \
+            - _face_avg(b_cells[c2], grid, c) * x1
         total = sp + sw
         over = total > 1.0
         scale = jnp.where(over, 1.0 / jnp.where(over, total, 1.0), 1.0)
@@ -175,26 +189,30 @@ def _coord(grid: Grid, axis: int, staggered: int, dtype):
     return jnp.asarray(x, dtype).reshape(shape)
 
 
-def stress_density(u, p, grid: Grid, rho, nu, lap=None):
-    """rho (nu lap U - grad p) at cell centres [N/m^3], shape + (3,); p kinematic [m^2/s^2].
-
-    ``lap``: lap(u) on the faces if already computed."""
-    lap = laplacian_velocity(u, grid) if lap is None else lap
+def stress_density(u, p, grid: Grid, rho, nu, pu=None) -> tuple:
+    """rho (nu lap U - grad p) at cell centres [N/m^3], 3 arrays of the grid shape;
+    p kinematic [m^2/s^2]. ``pu``: :func:`~vigs_jax.fluid.grid.padded_velocity` of
+    ``u`` if already built. lap U is averaged from the cell's two faces (zero on wall
+    faces), grad p is the central difference with even ghosts."""
+    pu = padded_velocity(u, grid) if pu is None else pu
+    pp = padded(p, grid, (EVEN,) * 3, 1)
     comps = []
     for c in range(3):
-        per = grid.periodic[c]
-        lap_c = 0.5 * (lap[c] + shift(lap[c], 1, c, per, FACE))
-        gp = (shift(p, 1, c, per, EVEN) - shift(p, -1, c, per, EVEN)) / (2.0 * grid.dx)
+        up = [0, 0, 0]
+        up[c] = 1
+        lap_c = 0.5 * (laplacian_window(pu[c]) + laplacian_window(pu[c], up)) / grid.dx**2
+        gp = (window(pp, up, w=1) - window(pp, [-k for k in up], w=1)) / (2.0 * grid.dx)
         comps.append(rho * (nu * lap_c - gp))
-    return jnp.stack(comps, axis=-1)
+    return jax.lax.optimization_barrier(tuple(comps))
 
 
-def hydro_force(grid: Grid, cov: Cover, density_field):
-    """Force [N] and torque [N m] on each sphere, (P, 3) each."""
+def hydro_force(grid: Grid, cov: Cover, density):
+    """Force [N] and torque [N m] on each sphere, (P, 3) each; ``density``: the 3
+    cell fields of :func:`stress_density`."""
     idx = cov.flat.reshape(-1)
     on = (cov.s > 0)[..., None]
     # one gather per component, out-of-grid entries filled with 0 (no padded copy)
-    f = jnp.stack([jnp.take(density_field[..., k].reshape(-1), idx, mode="fill", fill_value=0.0)
+    f = jnp.stack([jnp.take(density[k].reshape(-1), idx, mode="fill", fill_value=0.0)
                    for k in range(3)], axis=-1).reshape(cov.flat.shape + (3,))
     f = jnp.where(on, f, 0.0) * grid.cell_volume
     return jnp.sum(f, axis=1), jnp.sum(jnp.cross(cov.rel, f), axis=1)

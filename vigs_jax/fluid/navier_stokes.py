@@ -4,7 +4,9 @@ u* = u + dt (-div(u u) + nu lap(u) + b), then u = P(u*) with the pressure of the
 projection. Advection is the conservative flux form on the MAC control volumes
 with van Leer-limited upwind face values (TVD, second order in smooth regions;
 the limiter's ghost values come from the same wall/periodic rules as every other
-stencil), diffusion the explicit seven-point Laplacian with no-slip ghosts.
+stencil), diffusion the explicit seven-point Laplacian with no-slip ghosts. Every
+stencil is a slice of the components padded once (grid.padded_velocity): the
+fluxes then fuse into one pass per term.
 Because the diffusive update is applied before the projection, the projected
 field is divergence-free to round-off next to the walls too (jax-cfd's
 stand-alone explicit diffusion leaves ~0.1 there).
@@ -18,7 +20,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from .grid import EVEN, FACE, Grid, enforce_walls, laplacian_velocity, pad, shift, velocity_kind, view
+from .grid import Grid, enforce_walls, laplacian_velocity, padded_velocity, view, window
 from .pressure import project
 
 
@@ -33,64 +35,67 @@ def _van_leer(dm, dp):
     return jnp.where(den > 0, (dm * adp + adm * dp) / jnp.where(den > 0, den, 1.0), 0.0)
 
 
-def _upwind_face(phi, axis, periodic, kind, vel, o=0):
-    """Limited value of ``phi`` between indices i+o-1 and i+o along ``axis`` (at
-    index i), upwinded by the advecting velocity ``vel`` there."""
-    return upwind_padded(pad(phi, axis, periodic, kind, 3), axis, vel, o)
+def limited_face(get, vel, o=0):
+    """Van Leer-limited value between points i+o-1 and i+o, upwinded by ``vel``.
 
-
-def upwind_padded(ap, axis, vel, o=0):
-    """:func:`_upwind_face` from ``ap``, the field already padded by 3 ghost layers
-    along ``axis`` (lets a caller supply its own boundary values, e.g. a wall
-    temperature)."""
-    m = ap.shape[axis]
-    n = m - 6
-    # the limited slope of every point once (one division per point), then both
-    # one-sided reconstructions are slices of it
-    c = jax.lax.slice_in_dim(ap, 1, m - 1, axis=axis)
-    slope = _van_leer(c - jax.lax.slice_in_dim(ap, 0, m - 2, axis=axis), jax.lax.slice_in_dim(ap, 2, m, axis=axis) - c)
-    sv = lambda k: view(slope, k, axis, n, 2)  # noqa: E731  (slope is padded by 2)
-    pv = lambda k: view(ap, k, axis, n, 3)  # noqa: E731
-    left = pv(o - 1) + 0.5 * sv(o - 1)
-    right = pv(o) - 0.5 * sv(o)
+    ``get(k)`` returns the field at i + k (any array layout, k in o-2..o+1)."""
+    m2, m1, p0, p1 = get(o - 2), get(o - 1), get(o), get(o + 1)
+    left = m1 + 0.5 * _van_leer(m1 - m2, p0 - m1)
+    right = p0 - 0.5 * _van_leer(p0 - m1, p1 - p0)
     return jnp.where(vel >= 0, left, right)
 
 
-def _materialize(x):
-    # Keep XLA from fusing the limiter into both users of the flux (each would
-    # recompute it). Measured at 120x160x120 on a busy 2-core machine: 128 -> 125 ms,
-    # within noise either way.
-    return jax.lax.optimization_barrier(x)
+def upwind_padded(ap, axis, vel, o=0):
+    """:func:`limited_face` of a field already padded by 3 ghost layers along
+    ``axis`` only (lets a caller supply its own boundary values, e.g. a wall
+    temperature)."""
+    n = ap.shape[axis] - 6
+    return limited_face(lambda k: view(ap, k, axis, n, 3), vel, o)
 
 
-def advection(u, grid: Grid, vmax=None) -> tuple:
+def _flux_divergence(pu, grid: Grid, c: int, d: int, vmax=None):
+    """-d(u_d u_c)/dx_d on the control volumes of u_c, from the padded components
+    ``pu`` (:func:`~vigs_jax.fluid.grid.padded_velocity`)."""
+    ext = [0, 0, 0]
+    ext[d] = 1  # n + 1 fluxes along d: both faces of every control volume
+    base = [0, 0, 0]
+
+    def at(ap, axis=None, k=0, start=base):
+        off = list(start)
+        if axis is not None:
+            off[axis] += k
+        return window(ap, off, ext)
+
+    if d == c:
+        # faces of u_c's control volume at the cell centres j = -1..n-1 (between faces j, j+1)
+        start = list(base)
+        start[c] = -1
+        vel = 0.5 * (at(pu[c], start=start) + at(pu[c], c, 1, start))
+        get = lambda k: at(pu[c], c, k, start)  # noqa: E731
+        o = 1
+    else:
+        # lower d-faces of u_c's control volumes (edges), i = 0..n; zero on walls
+        vel = 0.5 * (at(pu[d]) + at(pu[d], c, -1))
+        get = lambda k: at(pu[c], d, k)  # noqa: E731
+        o = 0
+    if vmax is not None:
+        vel = jnp.clip(vel, -vmax, vmax)
+    flux = vel * limited_face(get, vel, o)
+    m = flux.shape[d]
+    return -(jax.lax.slice_in_dim(flux, 1, m, axis=d) - jax.lax.slice_in_dim(flux, 0, m - 1, axis=d)) / grid.dx
+
+
+def advection(u, grid: Grid, vmax=None, pu=None) -> tuple:
     """-div(u u) of each component on its MAC control volume [m/s^2].
 
     ``vmax`` [m/s]: optional cap on the advecting velocity (see :func:`predictor`).
+    ``pu``: :func:`~vigs_jax.fluid.grid.padded_velocity` of ``u`` if already built.
     """
-    cap = (lambda v: v) if vmax is None else (lambda v: jnp.clip(v, -vmax, vmax))  # noqa: E731
-    out = []
-    for c in range(3):
-        acc = 0.0
-        for d in range(3):
-            per = grid.periodic[d]
-            if d == c:
-                # control-volume faces at cell centres: between faces i and i+1.
-                vel = cap(0.5 * (u[c] + shift(u[c], 1, c, per, FACE)))
-                phi_f = _upwind_face(u[c], c, per, FACE, vel, o=1)
-                flux = _materialize(vel * phi_f)  # at centre i
-                acc = acc - (flux - shift(flux, -1, c, per, EVEN)) / grid.dx
-            else:
-                # control-volume faces on edges: lower face of cell j along d.
-                vel = cap(0.5 * (u[d] + shift(u[d], -1, c, grid.periodic[c], velocity_kind(d, c))))
-                phi_f = _upwind_face(u[c], d, per, velocity_kind(c, d), vel)
-                flux = _materialize(vel * phi_f)  # on the lower d-face of each index; zero on walls
-                acc = acc - (shift(flux, 1, d, per, FACE) - flux) / grid.dx
-        out.append(acc)
-    return tuple(out)
+    pu = padded_velocity(u, grid) if pu is None else pu
+    return tuple(sum(_flux_divergence(pu, grid, c, d, vmax) for d in range(3)) for c in range(3))
 
 
-def predictor(u, grid: Grid, nu, dt, body=None, cfl_cap=CFL_CAP, lap=None, inertia: bool = True) -> tuple:
+def predictor(u, grid: Grid, nu, dt, body=None, cfl_cap=CFL_CAP, inertia: bool = True, pu=None) -> tuple:
     """u* = u + dt (advection + nu lap(u) + body); wall faces kept at zero.
 
     Args:
@@ -103,15 +108,17 @@ def predictor(u, grid: Grid, nu, dt, body=None, cfl_cap=CFL_CAP, lap=None, inert
         explicit TVD update would blow up, and the cap keeps it bounded at the
         price of under-transporting momentum in those cells. The driver records
         the uncapped CFL (Hydro.cfl) so the affected runs are known.
-      lap: lap(u) if already computed (the coupling shares it with the force).
       inertia: False drops the advection term (Stokes flow; the Boussinesq solver
         at Prandtl ~ 3.5e4).
+      pu: :func:`~vigs_jax.fluid.grid.padded_velocity` of ``u`` if already built
+        (the coupling shares it with the force).
     """
+    pu = padded_velocity(u, grid) if pu is None else pu
     if inertia:
-        adv = advection(u, grid, None if cfl_cap is None else cfl_cap * grid.dx / dt)
+        adv = advection(u, grid, None if cfl_cap is None else cfl_cap * grid.dx / dt, pu)
     else:
         adv = (0.0, 0.0, 0.0)
-    lap = laplacian_velocity(u, grid) if lap is None else lap
+    lap = laplacian_velocity(u, grid, pu)
     new = []
     for c in range(3):
         rhs = adv[c] + nu * lap[c]
@@ -121,7 +128,7 @@ def predictor(u, grid: Grid, nu, dt, body=None, cfl_cap=CFL_CAP, lap=None, inert
     return enforce_walls(tuple(new), grid)
 
 
-def step(u, grid: Grid, solve, nu, dt, body=None, cfl_cap=CFL_CAP, lap=None):
+def step(u, grid: Grid, solve, nu, dt, body=None, cfl_cap=CFL_CAP, pu=None):
     """One projection step: returns (u_{n+1}, p) with p the kinematic pressure [m^2/s^2]."""
-    u_star = predictor(u, grid, nu, dt, body, cfl_cap, lap)
+    u_star = predictor(u, grid, nu, dt, body, cfl_cap, pu=pu)
     return project(u_star, grid, solve, dt)
