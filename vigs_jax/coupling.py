@@ -145,7 +145,10 @@ class Immersed(DEM):
                             params.dt * self.n_couple, n_force=self.scene.n_particles,
                             ddt_voidfraction=self.scene.fluid.ddt_voidfraction,
                             iterations=self.scene.fluid.ib_iterations)
-        bad = ~(jnp.all(jnp.isfinite(out.p)) & jnp.all(jnp.stack([jnp.all(jnp.isfinite(c)) for c in out.u])))
+        # out.cfl is max|u| dt/dx: a NaN or inf anywhere in u reaches it (XLA's max
+        # propagates NaN), so two reductions test everything (4 isfinite passes and
+        # their reductions cost ~10 ms at d/8)
+        bad = ~(jnp.isfinite(out.cfl) & jnp.isfinite(jnp.max(jnp.abs(out.p))))
         err = state.error | jnp.where(bad, ERR_FLUID_NONFINITE, 0) | jnp.where(
             out.cfl > self.scene.fluid.max_cfl, ERR_CFL, 0)
         return state.set(hydro=out, error=err.astype(jnp.int32))

@@ -29,7 +29,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .grid import EVEN, Grid, enforce_walls, laplacian_window, pad, padded, padded_velocity, view, window
+from .grid import EVEN, Grid, laplacian_window, pad, padded, padded_velocity, view, window
 
 _VERTS = np.array([[sx, sy, sz] for sx in (-0.5, 0.5) for sy in (-0.5, 0.5) for sz in (-0.5, 0.5)])
 
@@ -141,16 +141,22 @@ def rigid_moments(grid: Grid, cov: Cover, centers, vel, omega):
 
 
 def _face_avg(q, grid: Grid, axis: int):
-    """Mean of the two cells either side of each lower face along ``axis`` (even
-    ghost at a wall), from one materialised single-axis padding (see grid.padded)."""
+    """Mean of the two cells either side of each lower face along ``axis``: on the
+    faces 1..n-1 along a wall axis (face 0 is the wall, which the correction keeps
+    at zero), on all n faces (wrapping) along a periodic axis."""
     n = q.shape[axis]
-    qp = jax.lax.optimization_barrier(pad(q, axis, grid.periodic[axis], EVEN, 1))
-    return 0.5 * (view(qp, 0, axis, n, 1) + view(qp, -1, axis, n, 1))
+    if grid.periodic[axis]:
+        qp = jax.lax.optimization_barrier(pad(q, axis, True, EVEN, 1))
+        return 0.5 * (view(qp, 0, axis, n, 1) + view(qp, -1, axis, n, 1))
+    # slices only: a one-cell shift costs a concatenate, 2-4 ms each at d/8
+    return 0.5 * (jax.lax.slice_in_dim(q, 1, n, axis=axis) + jax.lax.slice_in_dim(q, 0, n - 1, axis=axis))
 
 
 def correction_coefficients(grid: Grid, s_cells, a_cells, b_cells, s_wall=None):
     """Per face component c: (T_c, R_c) with the correction U_c <- (1 - T_c) U_c + R_c.
 
+    T_c and R_c cover the faces 1..n-1 along a wall axis c (see :func:`_face_avg`)
+    and all faces along a periodic one.
     s_cells, a_cells, b_cells: from :func:`rigid_moments` (grid shape; 3-tuples of it);
     s_wall: static wall fraction or None. T = min(S_p + S_wall, 1) on the face and
     R = S_p (A + B x x_face)_c, rescaled by 1/(S_p + S_wall) where the solids
@@ -178,7 +184,16 @@ def correct_velocity(u, grid: Grid, coeffs):
     u: face field (3 arrays); coeffs: from :func:`correction_coefficients`.
     Wall faces stay zero (a sphere touching a wall must not move the wall face).
     """
-    return enforce_walls(tuple((1.0 - t) * u[c] + r for c, (t, r) in enumerate(coeffs)), grid)
+    out = []
+    for c, (t, r) in enumerate(coeffs):
+        if grid.periodic[c]:
+            out.append((1.0 - t) * u[c] + r)
+        else:
+            n = u[c].shape[c]
+            inner = (1.0 - t) * jax.lax.slice_in_dim(u[c], 1, n, axis=c) + r
+            wall = jnp.zeros_like(jax.lax.slice_in_dim(u[c], 0, 1, axis=c))
+            out.append(jnp.concatenate([wall, inner], axis=c))
+    return tuple(out)
 
 
 def _coord(grid: Grid, axis: int, staggered: int, dtype):
