@@ -202,3 +202,20 @@ def test_block_of_steps_equals_step_by_step(immersed, start, k):
     close(got.hydro.force, want.hydro.force)
     for a, b in zip(got.hydro.u, want.hydro.u):
         close(a, b)
+
+
+def test_non_finite_fluid_sets_the_guard_bit(immersed):
+    """A NaN or an inf in the velocity raises ERR_FLUID_NONFINITE after the fluid
+    step (tested through the CFL maximum and max|p|); a clean step does not."""
+    from vigs_jax.dem.model import ERR_FLUID_NONFINITE
+
+    cfg, path, res = immersed
+    dem = build(cfg.scene)
+    params = jax.tree_util.tree_map(jnp.asarray, cfg.params)
+    step = jax.jit(lambda s: dem.fluid_step(s, params))
+    h = res.state.hydro
+    bad_u = res.state.set(hydro=h.set(u=(h.u[0], h.u[1].at[3, 4, 2].set(jnp.nan), h.u[2])))
+    inf_u = res.state.set(hydro=h.set(u=(h.u[0].at[2, 5, 3].set(jnp.inf), h.u[1], h.u[2])))
+    assert not int(step(res.state).error) & ERR_FLUID_NONFINITE
+    assert int(step(bad_u).error) & ERR_FLUID_NONFINITE
+    assert int(step(inf_u).error) & ERR_FLUID_NONFINITE
