@@ -27,9 +27,12 @@ def main():
     from vigs_jax.analysis import cycle_means, roll_summary, summarize_run
 
     out = {}
+    grid = None
     for name, path in (("immersed", args.immersed), ("dry", args.dry)):
         with h5py.File(path, "r") as f:
             raw = yaml.safe_load(f.attrs["config"])
+            if name == "immersed":
+                grid = raw["fluid"]["cells_per_diameter"]
             mass = float(f["static/radius"].attrs["mass"])
             ts, ke = f["series/time"][()], f["series/kinetic_energy"][()]
         a, fr = raw["vibration"]["amplitude"], raw["vibration"]["frequency"]
@@ -64,7 +67,7 @@ def main():
     fig.savefig(base + "_etk.png", dpi=110)
     r = imm["rolls_above_5d"]
     s = imm["summary"]
-    lines = ["# Immersed vs dry bed (issue 3, item 7)", "",
+    lines = [f"# Immersed (grid d/{grid}) vs dry bed (issue 3, item 7)", "",
              f"`python validation/immersed_physics.py {args.immersed} {args.dry} --t-from {args.t_from}`", "",
              "| | dry | immersed |", "|---|---|---|",
              f"| E_TK/(m_p a^2 f^2), cycle mean over t >= {args.t_from} s | {out['dry']['etk_norm_mean']:.1f} +- "
