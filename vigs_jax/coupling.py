@@ -114,7 +114,8 @@ class Immersed(DEM):
     def advance_steps(self, state: State, params, k: int) -> State:
         """``k`` DEM steps with the fluid step after every step whose count is a
         multiple of the coupling interval: the same operations as ``k`` calls of
-        :meth:`step` (tested bit-identical), but the coupling test is not a ``cond``
+        :meth:`step` (tested equal to round-off: XLA fuses the two programs
+        differently), but the coupling test is not a ``cond``
         in every DEM step. XLA copied the fluid arrays through the untaken branch of
         each per-step ``cond``: 248-251 ms against 195-207 ms per coupled step at d/8
         (2 cores, side by side). Forward runs only (dynamic trip counts); gradients

@@ -218,6 +218,8 @@ def stress_density(u, p, grid: Grid, rho, nu, pu=None) -> tuple:
         lap_c = 0.5 * (laplacian_window(pu[c]) + laplacian_window(pu[c], up)) / grid.dx**2
         gp = (window(pp, up, w=1) - window(pp, [-k for k in up], w=1)) / (2.0 * grid.dx)
         comps.append(rho * (nu * lap_c - gp))
+    # materialised: otherwise XLA fuses the stencils into the force gather and
+    # evaluates them per gathered entry (gather 20 -> 15 ms at d/8, jax.profiler)
     return jax.lax.optimization_barrier(tuple(comps))
 
 
