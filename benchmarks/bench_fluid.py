@@ -85,7 +85,7 @@ def main():
             "rigid_moments": (lambda x: ib.rigid_moments(g, cov, x, v, w), x),
             "correction_coefficients": (lambda s: ib.correction_coefficients(g, s, a, b, h.s_wall), s_p),
             "correct_velocity": (lambda u: ib.correct_velocity(u, g, co), h.u),
-            "stress_and_force": (lambda u: ib.hydro_force(g, cov, ib.stress_density(u, h.p, g, rho, nu)), h.u),
+            "stress_and_force": (lambda u: ib.hydro_force(g, cov, u, h.p, rho, nu), h.u),
             "fluid_step_total": (lambda hh: ib_fluid_step(g, hh, x, v, w, dem.scene.radius, rho, nu, dt_f,
                                                           n_force=800, iterations=args.iterations), h),
         }

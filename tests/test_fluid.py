@@ -10,7 +10,7 @@ import pytest
 
 from vigs_jax.fluid import cases, ib
 from vigs_jax.fluid import navier_stokes as ns
-from vigs_jax.fluid.grid import Grid, divergence, enforce_walls, gradient
+from vigs_jax.fluid.grid import Grid, divergence, enforce_walls, gradient, max_abs
 from vigs_jax.fluid.pressure import jax_cfd_solver, poisson_solver, project
 
 
@@ -168,6 +168,60 @@ def test_stress_density_equals_point_by_point_reference(periodic):
             lo[c] -= 1
             want[i] = rho * (nu * 0.5 * (lap(c, i) + lap(c, hi)) - (pv(hi) - pv(lo)) / (2 * g.dx))
         np.testing.assert_allclose(np.asarray(got[c]), want, rtol=0, atol=1e-9 * np.abs(want).max())
+
+
+def test_block_force_equals_gather_force_near_and_beyond_walls():
+    """The block path of hydro_force (wall-bounded grids) against the per-entry
+    gather of the stress-density fields, for spheres in the bulk, touching walls,
+    overlapping a wall by 0.3 d (block held inside the padded fields) and in a
+    corner; and holding a block loses no in-grid cell of the sphere."""
+    g = Grid((20, 22, 18), 0.1)
+    r = 4.0 * g.dx  # d/dx = 8 as the paper scene, K = 9
+    u = _random_field(g, 11)
+    p = jnp.asarray(np.random.default_rng(12).normal(size=g.shape))
+    lo, hi = np.zeros(3), np.asarray(g.shape) * g.dx
+    x = np.array([
+        [0.7, 0.8, 0.6],                   # bulk
+        [r, 0.8, 0.6],                     # touching the x = 0 wall
+        [0.7, r - 0.6 * r, 0.6],           # 0.3 d into the y = 0 wall: block held
+        [hi[0] - r + 0.6 * r, 0.8, 0.6],   # 0.3 d into the upper x wall: block held
+        [r - 0.6 * r, hi[1] - r + 0.6 * r, r],  # corner
+    ])
+    cov = ib.cover(g, jnp.asarray(x), r)
+    free = np.floor((x - r) / g.dx)  # unheld block origins: 0.3 d = 2.4 dx out reaches -3 and n - 7
+    assert free.min() == -3 and np.any(free > np.asarray(g.shape) - 9 + 1)
+    assert int(cov.lo.min()) == -2 and np.all(np.asarray(cov.lo) <= np.asarray(g.shape) - 9 + 1)
+    rho, nu = 1000.0, 0.02
+    f_blk, t_blk = ib.hydro_force(g, cov, u, p, rho, nu)
+    f_ref, t_ref = ib.hydro_force_gather(g, cov, ib.stress_density(u, p, g, rho, nu))
+    scale = float(np.abs(np.asarray(f_ref)).max())
+    assert scale > 0
+    np.testing.assert_allclose(np.asarray(f_blk), np.asarray(f_ref), rtol=0, atol=1e-12 * scale)
+    np.testing.assert_allclose(np.asarray(t_blk), np.asarray(t_ref), rtol=0,
+                               atol=1e-12 * float(np.abs(np.asarray(t_ref)).max()))
+    # the held blocks keep every in-grid cell the sphere touches: the in-grid solid
+    # volume equals a sampled volume of the sphere clipped to the box
+    rng = np.random.default_rng(13)
+    for i in (2, 3, 4):
+        pts = x[i] + rng.uniform(-r, r, (200000, 3))
+        pts = pts[np.linalg.norm(pts - x[i], axis=1) < r]
+        inbox = np.all((pts >= lo) & (pts < hi), axis=1).mean() * 4 / 3 * math.pi * r**3
+        s = np.asarray(cov.s[i]) * (np.asarray(cov.flat[i]) < g.size)
+        assert abs(s.sum() * g.cell_volume / inbox - 1.0) < 0.03, i
+
+
+@pytest.mark.parametrize("dtype", ["float32", "float64"])
+def test_max_abs_matches_numpy_and_propagates_nan_and_inf(dtype):
+    """The bit-pattern max |a| against numpy; NaN wins over inf, inf over finite."""
+    rng = np.random.default_rng(14)
+    a, b = (rng.normal(size=(5, 6, 7)).astype(dtype) * 3 for _ in range(2))
+    b[2, 3, 4] = -9.5  # the largest magnitude, negative
+    assert float(max_abs(jnp.asarray(a), jnp.asarray(b))) == 9.5
+    assert float(max_abs(jnp.asarray(a))) == float(np.abs(a).max())
+    b[0, 0, 0] = -np.inf
+    assert float(max_abs(jnp.asarray(a), jnp.asarray(b))) == np.inf
+    a[1, 1, 1] = np.nan
+    assert np.isnan(float(max_abs(jnp.asarray(a), jnp.asarray(b))))
 
 
 def test_closed_box_energy_decays_and_stays_solenoidal():

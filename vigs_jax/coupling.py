@@ -34,7 +34,7 @@ from jax_md import dataclasses
 
 from .dem.model import DEM, ERR_CFL, ERR_FLUID_NONFINITE, State
 from .fluid import ib, navier_stokes
-from .fluid.grid import Grid, divergence, padded_velocity, to_centers
+from .fluid.grid import Grid, divergence, max_abs, padded_velocity, to_centers
 from .fluid.pressure import poisson_solver, project
 
 
@@ -149,7 +149,7 @@ class Immersed(DEM):
         # out.cfl is max|u| dt/dx: a NaN or inf anywhere in u reaches it (XLA's max
         # propagates NaN), so two reductions test everything (4 isfinite passes and
         # their reductions cost ~10 ms at d/8)
-        bad = ~(jnp.isfinite(out.cfl) & jnp.isfinite(jnp.max(jnp.abs(out.p))))
+        bad = ~(jnp.isfinite(out.cfl) & jnp.isfinite(max_abs(out.p)))
         err = state.error | jnp.where(bad, ERR_FLUID_NONFINITE, 0) | jnp.where(
             out.cfl > self.scene.fluid.max_cfl, ERR_CFL, 0)
         return state.set(hydro=out, error=err.astype(jnp.int32))
@@ -214,15 +214,17 @@ def ib_fluid_step(grid: Grid, h: Hydro, x, v, w, radius: float, rho, nu, dt, n_f
     s_p, a, b = ib.rigid_moments(grid, cov, x, v, w)
     n = x.shape[0] if n_force is None else n_force
     pu = padded_velocity(h.u, grid)  # shared by the force and the predictor
-    f, t = ib.hydro_force(grid, jax.tree_util.tree_map(lambda q: q[:n], cov),
-                          ib.stress_density(h.u, h.p, grid, rho, nu, pu))
+    f, t = ib.hydro_force(grid, jax.tree_util.tree_map(lambda q: q[:n], cov), h.u, h.p, rho, nu, pu)
     u, p = navier_stokes.step(h.u, grid, solve, nu, dt, body, pu=pu)
     coeffs = ib.correction_coefficients(grid, s_p, a, b, h.s_wall)
     alpha = fluid_fraction(grid, cov, h.s_wall, s_p)
     source = (alpha - h.alpha) / dt if ddt_voidfraction else None
     u2, impulse = u, 0.0
     for _ in range(iterations):
-        u_c = ib.correct_velocity(u2, grid, coeffs)
+        # materialised: otherwise XLA fuses the correction into its consumers (the
+        # divergence reads every face twice, the gradient update once more) and
+        # recomputes it there; 164-169 against 177-189 ms per d/8 step, side by side
+        u_c = jax.lax.optimization_barrier(ib.correct_velocity(u2, grid, coeffs))
         impulse = impulse + rho * grid.cell_volume * jnp.stack([jnp.sum(u_c[c] - u2[c]) for c in range(3)])
         u2, phi = project(u_c, grid, solve, dt, source)
         p = p + phi
@@ -231,7 +233,7 @@ def ib_fluid_step(grid: Grid, h: Hydro, x, v, w, radius: float, rho, nu, dt, n_f
 
 def max_cfl(u, grid: Grid, dt):
     """max over components of |u_c| dt / dx."""
-    return jnp.max(jnp.stack([jnp.max(jnp.abs(c)) for c in u])) * dt / grid.dx
+    return max_abs(*u) * dt / grid.dx
 
 
 __all__ = ["Hydro", "Immersed", "fluid_fraction", "ib_fluid_step", "max_cfl"]

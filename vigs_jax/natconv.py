@@ -209,7 +209,7 @@ def run(cfg: dict, out=None, progress: bool = True) -> dict:
     import jax
 
     from .fluid import boussinesq as bq
-    from .fluid.grid import to_centers
+    from .fluid.grid import max_abs, to_centers
     from .fluid.pressure import poisson_solver
 
     grid, th, solid, flow, co = build(cfg)
@@ -229,7 +229,7 @@ def run(cfg: dict, out=None, progress: bool = True) -> dict:
     cfl = cfg["solver"]["cfl"]
 
     def speed(f):
-        return jnp.max(jnp.stack([jnp.max(jnp.abs(c)) for c in f.u]))
+        return max_abs(*f.u)
 
     def dt_of(f):
         # advection + diffusion bound from the current speed, every step

@@ -208,3 +208,22 @@ def _index(axis: int, i: int):
     idx = [slice(None)] * 3
     idx[axis] = i
     return tuple(idx)
+
+
+def max_abs(*arrays) -> jnp.ndarray:
+    """max |a| over all entries of the given arrays (a diagnostic: no gradient).
+
+    NaN anywhere gives NaN (and an inf gives inf), so one finiteness test of the
+    result checks every entry. Computed as an integer max of the bit patterns with
+    the sign bit cleared (monotonic in |a| for IEEE floats, NaN above inf): XLA's
+    float max, which must propagate NaN, took 3.4 ms per 120x160x120 float32 array
+    on 2 cores against 0.9 ms this way.
+    """
+    out = []
+    for a in arrays:
+        a = jax.lax.stop_gradient(a)
+        itype = jnp.int64 if a.dtype == jnp.float64 else jnp.int32
+        mask = np.array(np.iinfo(itype).max, itype)
+        bits = jax.lax.bitcast_convert_type(a, itype) & mask
+        out.append(jax.lax.bitcast_convert_type(jnp.max(bits), a.dtype))
+    return jnp.max(jnp.stack(out)) if len(out) > 1 else out[0]

@@ -29,7 +29,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .grid import EVEN, Grid, laplacian_window, pad, padded, padded_velocity, view, window
+from .grid import EVEN, GHOST, Grid, laplacian_window, pad, padded, padded_velocity, view, window
 
 _VERTS = np.array([[sx, sy, sz] for sx in (-0.5, 0.5) for sy in (-0.5, 0.5) for sz in (-0.5, 0.5)])
 
@@ -46,11 +46,14 @@ class Cover(NamedTuple):
     rel: (P, M, 3) cell centre minus sphere centre [m] (unwrapped).
     s: (P, M) solid fraction of each cell due to this sphere (also computed for
       entries outside the grid, which every use drops through ``flat``).
+    lo: (P, 3) int32 index of the block's lower cell (unwrapped; kept within
+      [-(GHOST - 1), n - K + 1] along wall axes, see :func:`cover`).
     """
 
     flat: jnp.ndarray
     rel: jnp.ndarray
     s: jnp.ndarray
+    lo: jnp.ndarray
 
 
 def segment_inside(rel, h, radius):
@@ -80,6 +83,12 @@ def cover(grid: Grid, centers, radius: float) -> Cover:
     origin = jnp.asarray(grid.origin, centers.dtype)
     offs = np.stack(np.meshgrid(*(np.arange(k),) * 3, indexing="ij"), -1).reshape(-1, 3)
     lo = jnp.floor((centers - radius - origin) / dx).astype(jnp.int32)  # (P, 3)
+    # Along a wall axis the block is held within [-(GHOST - 1), n - K + 1] so that
+    # the block stencils of :func:`hydro_force` read inside the padded fields. A
+    # sphere pushed further out (overlapping a wall by more than ~1.5 dx) loses no
+    # in-grid cell by this: its in-grid cells lie within the held block.
+    lo = jnp.stack([lo[:, a] if grid.periodic[a] else jnp.clip(lo[:, a], 1 - GHOST, grid.shape[a] - k + 1)
+                    for a in range(3)], axis=-1)
     idx = lo[:, None, :] + jnp.asarray(offs, jnp.int32)[None]  # (P, M, 3) unwrapped
     rel = origin + (idx.astype(centers.dtype) + 0.5) * dx - centers[:, None, :]
     shape = jnp.asarray(grid.shape, jnp.int32)
@@ -97,7 +106,7 @@ def cover(grid: Grid, centers, radius: float) -> Cover:
     # s is not masked by ``inside``: the flat index already drops those entries,
     # and XLA fused the mask's index arithmetic into each of the seven scatters
     # that read s (6 ms each at d/8, jax.profiler), barrier or not.
-    return Cover(flat=flat, rel=rel, s=jnp.mean(segment_inside(rel, h, radius), axis=-1))
+    return Cover(flat=flat, rel=rel, s=jnp.mean(segment_inside(rel, h, radius), axis=-1), lo=lo)
 
 
 def cylinder_wall_fraction(grid: Grid, radius: float, axis: int = 1, samples: int = 64) -> np.ndarray:
@@ -204,32 +213,88 @@ def _coord(grid: Grid, axis: int, staggered: int, dtype):
     return jnp.asarray(x, dtype).reshape(shape)
 
 
+def _stress(get_u, get_p, c: int, dx: float, rho, nu):
+    """rho (nu lap U - grad p)_c at cell centres, the one formula of both force paths.
+
+    ``get_u(c, off)`` / ``get_p(off)``: the field at i + off over the cells wanted
+    (component c's face i is the lower face of cell i). lap U_c is averaged from
+    the cell's two c-faces (zero on wall faces through the ghosts), grad p is the
+    central difference (even ghosts at walls)."""
+    up = [0, 0, 0]
+    up[c] = 1
+
+    def lap(base):
+        acc = -6.0 * get_u(c, base)
+        for a in range(3):
+            for k in (1, -1):
+                off = list(base)
+                off[a] += k
+                acc = acc + get_u(c, off)
+        return acc
+
+    gp = (get_p(up) - get_p([-k for k in up])) / (2.0 * dx)
+    return rho * (nu * (0.5 * (lap([0, 0, 0]) + lap(up)) / dx**2) - gp)
+
+
 def stress_density(u, p, grid: Grid, rho, nu, pu=None) -> tuple:
     """rho (nu lap U - grad p) at cell centres [N/m^3], 3 arrays of the grid shape;
-    p kinematic [m^2/s^2]. ``pu``: :func:`~vigs_jax.fluid.grid.padded_velocity` of
-    ``u`` if already built. lap U is averaged from the cell's two faces (zero on wall
-    faces), grad p is the central difference with even ghosts."""
+    p kinematic [m^2/s^2] (formula: :func:`_stress`). ``pu``:
+    :func:`~vigs_jax.fluid.grid.padded_velocity` of ``u`` if already built."""
     pu = padded_velocity(u, grid) if pu is None else pu
     pp = padded(p, grid, (EVEN,) * 3, 1)
-    comps = []
-    for c in range(3):
-        up = [0, 0, 0]
-        up[c] = 1
-        lap_c = 0.5 * (laplacian_window(pu[c]) + laplacian_window(pu[c], up)) / grid.dx**2
-        gp = (window(pp, up, w=1) - window(pp, [-k for k in up], w=1)) / (2.0 * grid.dx)
-        comps.append(rho * (nu * lap_c - gp))
+    comps = tuple(_stress(lambda k, off: window(pu[k], off), lambda off: window(pp, off, w=1), c, grid.dx, rho, nu)
+                  for c in range(3))
     # materialised: otherwise XLA fuses the stencils into the force gather and
     # evaluates them per gathered entry (gather 20 -> 15 ms at d/8, jax.profiler)
-    return jax.lax.optimization_barrier(tuple(comps))
+    return jax.lax.optimization_barrier(comps)
 
 
-def hydro_force(grid: Grid, cov: Cover, density):
-    """Force [N] and torque [N m] on each sphere, (P, 3) each; ``density``: the 3
-    cell fields of :func:`stress_density`."""
+def hydro_force(grid: Grid, cov: Cover, u, p, rho, nu, pu=None):
+    """Force [N] and torque [N m] on each sphere of ``cov``, (P, 3) each: the
+    integral of :func:`_stress` over the cells a sphere covers (s > 0).
+
+    u: face field (3 arrays), p: kinematic pressure [m^2/s^2], rho [kg/m^3], nu
+    [m^2/s]; ``pu``: :func:`~vigs_jax.fluid.grid.padded_velocity` of ``u`` if built.
+
+    On a grid without periodic axes (every immersed scene) each sphere's fields
+    are cut out as one (K+3)^3 block per field and the stencils evaluated on the
+    blocks: contiguous copies instead of a gather per cell entry, 7 ms less per
+    d/8 fluid step (147 against 154 ms, side by side). A periodic grid (validation
+    cases) uses :func:`hydro_force_gather`; tests/test_fluid.py checks the two
+    agree to round-off.
+    """
+    if any(grid.periodic):
+        return hydro_force_gather(grid, cov, stress_density(u, p, grid, rho, nu, pu))
+    pu = padded_velocity(u, grid) if pu is None else pu
+    k = round(cov.s.shape[1] ** (1.0 / 3.0))  # K (M = K^3 cells per sphere)
+    size = k + 3  # cells lo-1 .. lo+K+1: the Laplacian of face lo+K reads lo+K+1
+    start = cov.lo + (GHOST - 1)  # held >= 0 and within the padded fields by cover()
+    cut = jax.vmap(lambda a, s0: jax.lax.dynamic_slice(a, s0, (size,) * 3), in_axes=(None, 0))
+    bu = [cut(pu[c], start) for c in range(3)]
+    bp = cut(padded(p, grid, (EVEN,) * 3, GHOST), start)
+
+    def sl(b, off):  # the K^3 cells lo + off .. of a block
+        return b[:, 1 + off[0]:1 + off[0] + k, 1 + off[1]:1 + off[1] + k, 1 + off[2]:1 + off[2] + k]
+
+    dens = [_stress(lambda c_, off: sl(bu[c_], off), lambda off: sl(bp, off), c, grid.dx, rho, nu)
+            for c in range(3)]
+    f = jnp.stack([d.reshape(cov.s.shape) for d in dens], axis=-1)
+    return _integrate(grid, cov, f)
+
+
+def hydro_force_gather(grid: Grid, cov: Cover, density):
+    """:func:`hydro_force` from the cell fields of :func:`stress_density`, one
+    gather per component (any grid; the reference of the block path)."""
     idx = cov.flat.reshape(-1)
-    on = (cov.s > 0)[..., None]
     # one gather per component, out-of-grid entries filled with 0 (no padded copy)
     f = jnp.stack([jnp.take(density[k].reshape(-1), idx, mode="fill", fill_value=0.0)
                    for k in range(3)], axis=-1).reshape(cov.flat.shape + (3,))
+    return _integrate(grid, cov, f)
+
+
+def _integrate(grid: Grid, cov: Cover, f):
+    """Sum of the (P, M, 3) per-cell densities over the covered in-grid cells
+    (s > 0), times the cell volume, and of (x_cell - x_p) x (the same)."""
+    on = ((cov.s > 0) & (cov.flat < grid.size))[..., None]
     f = jnp.where(on, f, 0.0) * grid.cell_volume
     return jnp.sum(f, axis=1), jnp.sum(jnp.cross(cov.rel, f), axis=1)
