@@ -261,6 +261,27 @@ def test_solid_fraction_against_sampling_and_volume():
         assert np.all(s[np.linalg.norm(rel, axis=1) + math.sqrt(3) / 2 * g.dx < r] == 1.0)
 
 
+def test_rigid_moments_equal_per_field_scatters():
+    """The one 7-channel scatter against seven single-field scatters, with two
+    overlapping spheres and one partly outside the grid (dropped entries)."""
+    g = Grid((16, 18, 14), 0.1)
+    r = 3.0 * g.dx
+    x = jnp.asarray([[0.8, 0.9, 0.7], [1.0, 0.9, 0.7], [0.1, 1.7, 0.2]])
+    rng = np.random.default_rng(15)
+    v, w = (jnp.asarray(rng.normal(size=(3, 3))) for _ in range(2))
+    cov = ib.cover(g, x, r)
+    assert int((np.asarray(cov.flat) == g.size).sum()) > 0
+    s, a, b = ib.rigid_moments(g, cov, x, v, w)
+    a_p = v - jnp.cross(w, x)
+    np.testing.assert_allclose(np.asarray(s), np.asarray(ib.scatter(g, cov, cov.s)), rtol=0, atol=1e-14)
+    for k in range(3):
+        np.testing.assert_allclose(np.asarray(a[k]), np.asarray(ib.scatter(g, cov, cov.s * a_p[:, None, k])),
+                                   rtol=0, atol=1e-13)
+        np.testing.assert_allclose(np.asarray(b[k]), np.asarray(ib.scatter(g, cov, cov.s * w[:, None, k])),
+                                   rtol=0, atol=1e-13)
+    assert abs(float(s.sum()) - float(jnp.sum(jnp.where(cov.flat < g.size, cov.s, 0.0)))) < 1e-10
+
+
 def test_correction_imposes_rigid_motion_inside():
     g = Grid((16, 16, 16), 1.0 / 16)
     r = 5 * g.dx

@@ -138,15 +138,23 @@ def scatter(grid: Grid, cov: Cover, values) -> jnp.ndarray:
 def rigid_moments(grid: Grid, cov: Cover, centers, vel, omega):
     """Cell fields S (grid shape), A and B (3-tuples of grid-shaped arrays) of the correction.
 
-    One scatter per field into its own array: a single 7-wide scatter into
-    (size + 1, 7) and the slices taken from it cost ~4x more at d/8 (measured
-    36-40 against 9-10 ms), the channel-last copies being the difference.
+    One scatter of 7-value windows into a (7, cells) array, channel first, so
+    every field is a contiguous row of it (no copy). Against one scatter per field
+    it saves the index decoding of six scatters and six copies of the zero
+    array: 139 against 157 ms per d/8 fluid step (medians of 7, side by side).
+    (A channel-last (cells, 7) target was ~4x slower than per-field scatters: its
+    fields had to be copied out.)
     """
     a_p = vel - jnp.cross(omega, centers)  # v_p - omega_p x x_p, (P, 3)
-    s = cov.s
-    a = tuple(scatter(grid, cov, s * a_p[:, None, k]) for k in range(3))
-    b = tuple(scatter(grid, cov, s * omega[:, None, k]) for k in range(3))
-    return scatter(grid, cov, s), a, b
+    s = cov.s[..., None]
+    vals = jnp.concatenate([s, s * a_p[:, None, :], s * omega[:, None, :]], axis=-1)  # (P, M, 7)
+    dn = jax.lax.ScatterDimensionNumbers(update_window_dims=(1,), inserted_window_dims=(1,),
+                                         scatter_dims_to_operand_dims=(1,))
+    # entries outside the grid (flat = grid.size) are dropped
+    out = jax.lax.scatter_add(jnp.zeros((7, grid.size), vals.dtype), cov.flat.reshape(-1, 1),
+                              vals.reshape(-1, 7), dn, mode="drop")
+    f = [out[k].reshape(grid.shape) for k in range(7)]
+    return f[0], tuple(f[1:4]), tuple(f[4:7])
 
 
 def _face_avg(q, grid: Grid, axis: int):
