@@ -83,8 +83,8 @@ def test_zero_rolling_friction_removes_the_term_statically():
 def test_presets_set_dt_from_the_collision_time_and_the_numerics():
     from vigs_jax.config import collision_time_limit, presets
 
-    assert presets() == ["balanced", "fast", "paper"]
-    for name, n, cpd, ci in (("fast", 10, 3, 5), ("balanced", 20, 5, 8), ("paper", 40, 8, 15)):
+    assert presets() == ["accurate", "balanced", "fast", "paper"]
+    for name, n, cpd, ci in (("fast", 10, 3, 5), ("balanced", 20, 5, 8), ("paper", 40, 8, 15), ("accurate", 40, 8, 5)):
         cfg = config.load("paper_vigs", preset=name)
         tc, _ = collision_time_limit(cfg.raw)
         dt = float(cfg.raw["time"]["dt"])

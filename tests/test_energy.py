@@ -1,6 +1,5 @@
 """With e = 1 and mu = 0 the total energy is conserved (float64, velocity Verlet)."""
 import numpy as np
-import pytest
 
 from helpers import setup, tiny_config, trajectory
 

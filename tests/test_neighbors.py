@@ -3,7 +3,6 @@ across rebuilds by partner identity, overflow replay."""
 import jax
 import jax.numpy as jnp
 import numpy as np
-import pytest
 
 from helpers import dem_for, setup, tiny_config, trajectory
 from vigs_jax import config

@@ -1,5 +1,4 @@
 """notebooks/paper_figures.ipynb runs end to end on a tiny configuration (as in Colab, minus the size)."""
-import os
 import shutil
 from pathlib import Path
 

@@ -22,7 +22,11 @@ and docs/analysis_baselines.json (validation/analysis_accuracy.py).
 The presets family runs configs/presets/{fast,balanced,paper} on both demo scenes
 against the same references (the immersed "paper" preset *is* the d/8 reference).
 
-    python validation/speed_accuracy.py [--outdir /work/runs/speed] [--only dry immersed presets]
+    python validation/speed_accuracy.py [--outdir /work/runs/speed] [--only dry immersed grid presets]
+
+The grid family (``--only grid``, ``--grid-coupling 5``, ``--fine 10``): grid d/3 ..
+d/10 on the immersed demo scene, every point at 5 DEM steps per fluid step (d/8 and
+finer exceed the CFL guard at the default 15 there), reference d/10.
 """
 from __future__ import annotations
 
@@ -204,6 +208,48 @@ def immersed(outdir, rows, fine):
                  "wall_s": recs["d/4"]["vibrating_wall_s"], "sim_s": recs["d/4"]["sim_s"], **err})
 
 
+def immersed_grid(outdir, rows, coupling, finest):
+    """Grid d/3 .. d/``finest`` on the immersed demo scene at one coupling interval.
+
+    The family of :func:`immersed` runs at the default 15 DEM steps per fluid step,
+    where d/8 and finer exceed the CFL guard on this scene; a grid family to d/10
+    needs a shorter fluid step, here ``coupling`` for every point, so that the
+    table isolates the grid error. Noise floor: d/5 from the perturbed packing."""
+    from vigs_jax import config
+
+    pack = _packing("demo_vigs", os.path.join(outdir, "demo_vigs_pack.npz"))
+    pack_b = _packing("demo_vigs", os.path.join(outdir, "demo_vigs_pack_perturbed.npz"), perturb=1e-8)
+    common = {"time": {"duration": 0.3}, "fluid": {"field_rate": 0.0, "coupling_interval": coupling}}
+    recs = {}
+    for cpd in [c for c in (3, 4, 5, 6, 8, 10, 12) if c <= finest]:
+        # (d/4 at coupling 5 has imm_c5.h5's settings; run again so that all times are of one code)
+        path = os.path.join(outdir, f"imm_c{coupling}_d{cpd}.h5")
+        over = config.deep_update(common, {"fluid": {"cells_per_diameter": cpd}})
+        try:
+            recs[f"d/{cpd}"] = _run(f"d/{cpd}", "demo_vigs", over, path, pack)
+        except RuntimeError as e:
+            rows.append({"family": "immersed runs stopped by a guard", "point": f"d/{cpd}, coupling {coupling}",
+                         "message": str(e).strip().splitlines()[-1]})
+            print(json.dumps(rows[-1]), flush=True)
+    recs["noise_floor"] = _run("noise_floor", "demo_vigs", config.deep_update(common, {"fluid": {"cells_per_diameter": 5}}),
+                               os.path.join(outdir, f"imm_c{coupling}_noise_d5.h5"), pack_b)
+    recs["float64"] = _run("float64", "demo_vigs", config.deep_update(common, {"fluid": {"cells_per_diameter": 4},
+                                                                          "precision": "float64"}),
+                           os.path.join(outdir, f"imm_c{coupling}_d4_float64.h5"), pack)
+    finest = max(int(k[2:]) for k in recs if k.startswith("d/"))   # the finest grid that ran
+    ref, fam = recs[f"d/{finest}"]["path"], f"immersed grid at coupling {coupling} (reference d/{finest})"
+    other = {"noise_floor": ("d/5", f"immersed noise floor at coupling {coupling} (d/5 vs d/5 from a perturbed packing)"),
+             "float64": ("d/4", f"immersed precision at d/4, coupling {coupling} (reference float32)")}
+    for name, r in recs.items():
+        against, family = other.get(name, (None, fam))
+        err = _errors(r["path"], recs[against]["path"] if against else ref, 0.1, 0.3)
+        row = {"family": family, "point": name, "grid": r.get("grid"),
+               "coupling_interval": r.get("coupling_interval"), "precision": r["precision"],
+               "wall_s": r["vibrating_wall_s"], "sim_s": r["sim_s"], **err}
+        rows.append(row)
+        print(json.dumps(row), flush=True)
+
+
 def presets(outdir, rows):
     """The named presets (configs/presets) on the dry and immersed demo scenes."""
     import yaml
@@ -215,9 +261,11 @@ def presets(outdir, rows):
             return yaml.safe_load(fh)
 
     dry_ref = os.path.join(outdir, "dry_dt_tc_50.h5")
-    imm_ref = max((os.path.join(outdir, f"imm_d{c}.h5") for c in (3, 4, 5, 6, 8, 10) if _done(os.path.join(outdir, f"imm_d{c}.h5"))),
-                  key=lambda q: int(q.rsplit("_d", 1)[1][:-3]))
-    for pre in ("fast", "balanced", "paper"):
+    # the finest immersed run: the grid family's d/10 at coupling 5 where it exists
+    done = [q for q in [os.path.join(outdir, f"imm_c5_d{c}.h5") for c in (12, 10, 8)]
+            + [os.path.join(outdir, f"imm_d{c}.h5") for c in (10, 8, 6, 5, 4, 3)] if _done(q)]
+    imm_ref = done[0]
+    for pre in ("fast", "balanced", "paper", "accurate"):
         for scene, ref, dur, win, pack in (("demo", dry_ref, None, (0.5, 1.0), "demo_pack.npz"),
                                            ("demo_vigs", imm_ref, 0.3, (0.1, 0.3), "demo_vigs_pack.npz")):
             over = config.apply_preset(user(scene), pre)
@@ -227,8 +275,14 @@ def presets(outdir, rows):
             fl = cfg.scene.fluid
             same_as_ref = False
             path = os.path.join(outdir, f"preset_{pre}_{scene}.h5")
+            # a preset whose settings equal a run already made reuses that run
             if scene == "demo_vigs" and fl.shape == (64, 160, 64) and fl.coupling_interval == 15:
-                path = os.path.join(outdir, "imm_d8.h5")      # the same run as the d/8 grid point
+                path = os.path.join(outdir, "imm_d8.h5")      # the d/8 point of the coupling-15 grid family
+            if scene == "demo_vigs" and fl.shape == (64, 160, 64) and fl.coupling_interval == 5 \
+                    and abs(float(cfg.params.dt) - 1e-5) < 1e-12:
+                path = os.path.join(outdir, "imm_c5_d8.h5")   # the d/8 point of the coupling-5 grid family
+            if scene == "demo" and pre == "accurate":
+                path = os.path.join(outdir, "preset_paper_demo.h5")  # dry: the same dt as `paper`, no fluid
             try:
                 r = _run(f"preset {pre}", scene, over, path, os.path.join(outdir, pack))
             except RuntimeError as e:
@@ -281,6 +335,8 @@ def main(argv=None) -> int:
     ap.add_argument("--outdir", default="/work/runs/speed")
     ap.add_argument("--only", nargs="*", default=["dry", "immersed", "presets"])
     ap.add_argument("--fine", type=int, default=0, help="add this finer grid (e.g. 10) as the immersed reference")
+    ap.add_argument("--grid-coupling", type=int, default=5,
+                    help="coupling interval of the 'grid' family (grid d/3 .. d/--fine, default d/10)")
     ap.add_argument("--json", default="docs/speed_accuracy.json")
     ap.add_argument("--point", nargs=4, help=argparse.SUPPRESS)
     a = ap.parse_args(argv)
@@ -295,6 +351,8 @@ def main(argv=None) -> int:
         dry(a.outdir, rows)
     if "immersed" in a.only:
         immersed(a.outdir, rows, a.fine)
+    if "grid" in a.only:
+        immersed_grid(a.outdir, rows, a.grid_coupling, a.fine or 10)
     if "presets" in a.only:
         presets(a.outdir, rows)
     old = {}

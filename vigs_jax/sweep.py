@@ -305,7 +305,7 @@ def run_sweep(sweep: Sweep, out_path, progress: bool = True, mesh=None) -> Sweep
     from .run import Progress, error_message, stack_states
 
     mesh = mesh or case_mesh()
-    n_dev, n_proc = mesh.devices.size, jax.process_count()
+    n_dev = mesh.devices.size
     local_devs = sum(d.process_index == jax.process_index() for d in mesh.devices.flat)
     B = n_dev * -(-sweep.batch_size // n_dev)
     B_l = B * local_devs // n_dev

@@ -7,5 +7,6 @@ dt_per_collision: 10
 config:
   fluid: {cells_per_diameter: 3, coupling_interval: 5}
   precision: float32
-# Measured on the demo scenes: dry 38 wall s per simulated s, PDFs at the noise floor;
-# immersed 131 s/s, E_TK mean 54 % off the d/6 reference (for exploring only).
+# Measured on the demo scenes (2026-12-14): dry 38 wall s per simulated s, PDFs at the
+# noise floor; immersed 105 s/s, E_TK mean 85 % off the finest reference (d/10 at coupling
+# 5), force PDF 0.23 from it: for exploring only.

@@ -29,7 +29,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .grid import EVEN, GHOST, Grid, laplacian_window, pad, padded, padded_velocity, view, window
+from .grid import EVEN, GHOST, Grid, pad, padded, padded_velocity, view, window
 
 _VERTS = np.array([[sx, sy, sz] for sx in (-0.5, 0.5) for sy in (-0.5, 0.5) for sz in (-0.5, 0.5)])
 
