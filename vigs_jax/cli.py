@@ -221,7 +221,7 @@ def main(argv=None) -> int:
     r.add_argument("--duration", type=float, help="override time.duration [s]")
     r.add_argument("--precision", choices=("float32", "float64"))
     r.add_argument("--packing", help="reuse a settled packing (.npz or run file)")
-    r.add_argument("--preset", help="accuracy preset: fast | balanced | paper (docs/speed_accuracy.md)")
+    r.add_argument("--preset", help="accuracy preset: fast | balanced | paper | accurate (docs/speed_accuracy.md)")
     r.add_argument("--restart", metavar="RUN.h5", help="continue a run from its checkpoint")
     r.add_argument("--force", action="store_true", help="overwrite an existing output file")
     r.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
