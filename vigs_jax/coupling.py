@@ -146,8 +146,8 @@ class Immersed(DEM):
                             params.dt * self.n_couple, n_force=self.scene.n_particles,
                             ddt_voidfraction=self.scene.fluid.ddt_voidfraction,
                             iterations=self.scene.fluid.ib_iterations)
-        # out.cfl is max|u| dt/dx: a NaN or inf anywhere in u reaches it (XLA's max
-        # propagates NaN), so two reductions test everything (4 isfinite passes and
+        # out.cfl is max|u| dt/dx: a NaN or inf anywhere in u reaches it (grid.max_abs
+        # propagates both), so two reductions test everything (4 isfinite passes and
         # their reductions cost ~10 ms at d/8)
         bad = ~(jnp.isfinite(out.cfl) & jnp.isfinite(max_abs(out.p)))
         err = state.error | jnp.where(bad, ERR_FLUID_NONFINITE, 0) | jnp.where(
