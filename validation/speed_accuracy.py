@@ -19,8 +19,9 @@ Families:
 The Voronoi lattice and VWGI candidate-h rows come from docs/analysis_accuracy.json
 and docs/analysis_baselines.json (validation/analysis_accuracy.py).
 
-The presets family runs configs/presets/{fast,balanced,paper} on both demo scenes
-against the same references (the immersed "paper" preset *is* the d/8 reference).
+The presets family runs configs/presets/{fast,balanced,paper,accurate} on both demo
+scenes against the finest references (immersed: the grid family's d/10 where it exists);
+a preset whose settings equal a run already made reuses that run.
 
     python validation/speed_accuracy.py [--outdir /work/runs/speed] [--only dry immersed grid presets]
 
@@ -236,8 +237,8 @@ def immersed_grid(outdir, rows, coupling, finest):
     recs["float64"] = _run("float64", "demo_vigs", config.deep_update(common, {"fluid": {"cells_per_diameter": 4},
                                                                           "precision": "float64"}),
                            os.path.join(outdir, f"imm_c{coupling}_d4_float64.h5"), pack)
-    finest = max(int(k[2:]) for k in recs if k.startswith("d/"))   # the finest grid that ran
-    ref, fam = recs[f"d/{finest}"]["path"], f"immersed grid at coupling {coupling} (reference d/{finest})"
+    ran = max(int(k[2:]) for k in recs if k.startswith("d/"))   # the finest grid that ran (a guard may stop one)
+    ref, fam = recs[f"d/{ran}"]["path"], f"immersed grid at coupling {coupling} (reference d/{ran})"
     other = {"noise_floor": ("d/5", f"immersed noise floor at coupling {coupling} (d/5 vs d/5 from a perturbed packing)"),
              "float64": ("d/4", f"immersed precision at d/4, coupling {coupling} (reference float32)")}
     for name, r in recs.items():

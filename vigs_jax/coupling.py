@@ -177,7 +177,7 @@ class Immersed(DEM):
         div = jnp.abs(divergence(h.u, self.grid)) * self.grid.dx
         if fluid_only:
             div = jnp.where(h.alpha >= 1.0, div, 0.0)
-        umax = jnp.max(jnp.stack([jnp.max(jnp.abs(c)) for c in h.u]))
+        umax = max_abs(*h.u)
         return jnp.max(div) / jnp.maximum(umax, 1e-30)
 
 

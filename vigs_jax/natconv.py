@@ -244,8 +244,8 @@ def run(cfg: dict, out=None, progress: bool = True) -> dict:
         f, tk = jax.lax.fori_loop(0, k - 1, body, (f, jnp.zeros((), f.T.dtype)))
         dt = dt_of(f)
         g = step(f, co, dt)
-        r_t = jnp.max(jnp.abs(g.T - f.T)) / dt
-        r_u = jnp.max(jnp.stack([jnp.max(jnp.abs(g.u[c] - f.u[c])) for c in range(3)])) / dt
+        r_t = max_abs(g.T - f.T) / dt
+        r_u = max_abs(*(g.u[c] - f.u[c] for c in range(3))) / dt
         return g, tk + dt, dt, r_t, r_u, speed(g), jnp.all(jnp.isfinite(g.T))
 
     writer = _Writer(out, cfg, grid, nums) if out is not None else None
