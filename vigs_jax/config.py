@@ -549,3 +549,19 @@ def deep_update(base: dict, upd: dict) -> dict:
         else:
             out[k] = v
     return out
+
+
+# dotted config key -> Params field (placeholder until the typed config lands)
+PARAM_KEYS = {"vibration.amplitude": "amplitude", "vibration.frequency": "frequency",
+              "material.youngs_modulus": "youngs_modulus", "material.poisson_ratio": "poisson_ratio",
+              "material.restitution": "restitution", "material.friction": "friction",
+              "material.rolling_friction": "rolling_friction", "material.density": "density", "time.dt": "dt",
+              "gravity": "gravity", "fluid.density": "fluid_density", "fluid.viscosity": "viscosity"}
+
+
+def param_field(key: str) -> str:
+    if key in PARAM_KEYS:
+        return PARAM_KEYS[key]
+    if key in PARAM_KEYS.values():
+        return key
+    raise ConfigError(f"'{key}' is not a traced parameter (allowed: {', '.join(PARAM_KEYS)})")

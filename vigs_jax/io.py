@@ -134,7 +134,9 @@ class RunWriter:
                 _appendable(s, name, (), "f8", units, chunk_t=1024)
         s["new_contacts"].attrs["columns"] = ",".join(COUNT_COLUMNS)
         if grid is not None:
-            b = st.create_dataset("buoyancy", data=np.asarray(dem.buoyancy(cfg.params, np.float64)))
+            from .fluid.ib_step import buoyancy
+            b = st.create_dataset("buoyancy", data=np.asarray(buoyancy(
+                dem.scene.radius, np.float64(cfg.params.fluid_density), np.asarray(cfg.params.gravity, np.float64), np.float64)))
             b.attrs["units"] = "N"
             gg = st.create_group("grid")
             gg.attrs["shape"], gg.attrs["dx"], gg.attrs["origin"] = grid.shape, grid.dx, grid.origin
@@ -180,6 +182,8 @@ class RunWriter:
         if "checkpoint" in self.f:
             del self.f["checkpoint"]
         g = self.f.create_group("checkpoint")
+        hydro = getattr(state, "fluid", None)
+        state = getattr(state, "dem", state)
         for k in _CKPT_ARRAYS:
             v = getattr(state, k)
             if v is not None:
@@ -189,12 +193,12 @@ class RunWriter:
         g.attrs["max_occupancy"] = int(state.nbr.max_occupancy)
         g.attrs["cell_list_capacity"] = -1 if state.nbr.cell_list_capacity is None else int(state.nbr.cell_list_capacity)
         g.attrs["time"] = float(t)
-        if state.hydro is not None:
+        if hydro is not None:
             h = g.create_group("hydro")
             for k in _HYDRO_ARRAYS:
-                h.create_dataset(k, data=np.asarray(getattr(state.hydro, k)))
+                h.create_dataset(k, data=np.asarray(getattr(hydro, k)))
             for c in range(3):
-                h.create_dataset(f"u{c}", data=np.asarray(state.hydro.u[c]))
+                h.create_dataset(f"u{c}", data=np.asarray(hydro.u[c]))
         self.f.flush()
 
     def flush(self):
@@ -230,7 +234,8 @@ def load_checkpoint(path, dem, params):
         if "hydro" in g:
             hydro = {k: g["hydro"][k][()] for k in _HYDRO_ARRAYS}
             hydro["u"] = tuple(jnp.asarray(g["hydro"][f"u{c}"][()]) for c in range(3))
-    state = dem.init_state(arrays["pos"], params)
+    full = dem.init_state(arrays["pos"], params)
+    state = dem.particles(full)
     nbr = dem.nbr_fns.allocate(jnp.asarray(ref))
     nbr = _dc.replace(nbr, idx=jnp.asarray(idx), reference_position=jnp.asarray(ref), max_occupancy=max_occ,
                       cell_list_capacity=None if cl_cap < 0 else cl_cap)
@@ -239,9 +244,9 @@ def load_checkpoint(path, dem, params):
     kw = {k: jnp.asarray(v) for k, v in arrays.items()}
     for k in ("pair_roll", "wall_roll"):
         kw.setdefault(k, None)
-    state = state.set(nbr=nbr, **kw)
+    state = dem.canonical(dem.with_particles(full, state.set(nbr=nbr, **kw)))
     if hydro is not None:
-        state = state.set(hydro=state.hydro.set(**{k: jnp.asarray(v) if k != "u" else v for k, v in hydro.items()}))
+        state = state.set(fluid=state.fluid.set(**{k: jnp.asarray(v) if k != "u" else v for k, v in hydro.items()}))
     return state, t
 
 

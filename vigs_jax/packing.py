@@ -23,31 +23,54 @@ def insertion_floor(scene) -> float:
     return 0.0
 
 
+class _SettleProgress:
+    """One stderr line per settling check (E_TK/N against the target)."""
+
+    def __init__(self, target: float, enabled: bool):
+        self.target, self.enabled = target, enabled
+
+    def on_chunk(self, chunk, t0):
+        if self.enabled:
+            sys.stderr.write(f"\rsettling: t = {chunk.t:.3f} s, E_TK/N = {chunk.record:.3e} J "
+                             f"(target {self.target:.1e})   ")
+            sys.stderr.flush()
+
+    def close(self, status):
+        if self.enabled:
+            sys.stderr.write("\n")
+
+
 def settle(cfg, dem, params, state, progress: bool = True):
     """Let ``state`` settle with the layer at rest. Returns (state, info dict).
 
+    The runner with a stopping criterion: chunks of 4 x 5 ms, stopped when
+    E_TK / N < ``initial.settle_ke`` or after ``initial.settle_max_time``.
     info: ``time`` settled for [s], ``ke_per_particle`` at the end [J],
     ``settled`` (bool). Warns if settle_max_time passes first.
     """
-    from .run import advance
+    from . import runner
 
     p0 = params.replace(amplitude=jnp.zeros_like(params.amplitude))
     dt = float(cfg.params.dt)
     steps = max(1, int(round(0.005 / dt)))  # KE checked every 5 ms
-    n_snap = 4
-    t, ke = 0.0, np.inf
-    n = cfg.scene.n_particles
-    while t < cfg.run.settle_max_time:
-        state, _, series, _ = advance(dem, state, p0, steps, 1, n_snap)
-        t += steps * n_snap * dt
-        ke = float(np.asarray(series["ke"])[-1, -1]) / n
-        if progress:
-            sys.stderr.write(f"\rsettling: t = {t:.3f} s, E_TK/N = {ke:.3e} J (target {cfg.run.settle_ke:.1e})   ")
-            sys.stderr.flush()
-        if ke < cfg.run.settle_ke:
-            break
-    if progress:
-        sys.stderr.write("\n")
+    n_snap, n = 4, cfg.scene.n_particles
+    inner = runner.snapshot_stepper(dem, p0, steps_per_series=steps, series_per_snap=1, snap_dt=steps * dt,
+                                    n_snap=lambda t: n_snap, fit=False)
+
+    def step(s, t):
+        ch = inner(s, t)
+        ke = float(np.asarray(ch.record[1]["ke"])[-1, -1]) / n
+        return ch._replace(record=ke)
+
+    last = {"ke": np.inf}
+
+    def settled_now(ch):
+        last["ke"] = ch.record
+        return ch.record < cfg.run.settle_ke
+
+    state, t, _ = runner.drive(step, state, 0.0, lambda t: t >= cfg.run.settle_max_time,
+                               [_SettleProgress(cfg.run.settle_ke, progress)], stop_when=settled_now)
+    ke = last["ke"]
     settled = ke < cfg.run.settle_ke
     if not settled:
         warnings.warn(f"bed not settled after initial.settle_max_time = {cfg.run.settle_max_time} s "
@@ -65,9 +88,8 @@ def initial_state(cfg, dem, params, progress: bool = True):
     rest: settling through the liquid would cost fluid steps for a state that
     ends at rest either way.
     """
-    immersed = getattr(dem, "dry", None)
-    if immersed is not None:
-        return dem.attach(initial_state(cfg, immersed, params, progress), params)
+    if dem.dry_model is not dem:
+        return dem.from_dry(initial_state(cfg, dem.dry_model, params, progress), params)
     from . import io
 
     sc = cfg.scene

@@ -34,18 +34,18 @@ import jax.numpy as jnp
 import numpy as np
 
 
-def _etk(dem, s, p):
-    return dem.kinetic_energy(s, p)
+def _etk(model, s, p):
+    return model.kinetic_energy(s, p)
 
 
-def _com_height(dem, s, p):
-    return jnp.mean(s.pos[:, 1])
+def _com_height(model, s, p):
+    return jnp.mean(model.particles(s).pos[:, 1])
 
 
-def _hydro_force(dem, s, p):
-    if s.hydro is None:
+def _hydro_force(model, s, p):
+    if model.scene.fluid is None:
         raise ValueError("observable 'hydro_force' needs an immersed scene (fluid.enabled: true)")
-    return jnp.mean(s.hydro.force[:, 1])
+    return jnp.mean(s.fluid.force[:, 1])
 
 
 OBSERVABLES: dict[str, Callable] = {
@@ -57,7 +57,7 @@ OBSERVABLES: dict[str, Callable] = {
 
 class Sensitivity(NamedTuple):
     """value: the time-averaged observable; grad: {param name: d value / d param};
-    error: the run's error bits (0 = clean; see dem.model.ERROR_TEXT)."""
+    error: the run's error bits (0 = clean; see vigs_jax.errors.Error)."""
 
     value: float
     grad: dict
@@ -84,7 +84,7 @@ def time_average(dem, observable: str | Callable, n_steps: int, checkpoint_every
                 return s, acc + obs(dem, s, params)
             return jax.lax.fori_loop(0, k, body, carry), None
 
-        zero = jnp.zeros((), state.pos.dtype)
+        zero = jnp.zeros((), dem.particles(state).pos.dtype)
         (final, acc), _ = jax.lax.scan(chunk, (state, zero), None, length=n_steps // k)
         return acc / n_steps, final
 
@@ -100,9 +100,10 @@ def _default_chunk(n: int) -> int:
 
 @functools.lru_cache(maxsize=32)
 def _compiled(dem, observable, n_steps: int, k: int, wrt: tuple, mode: str):
+    # lru_cache: the gradient closure is built per (model, sizes); models hash by scene
     def value(theta, state, params):
         out, final = time_average(dem, observable, n_steps, k)(state, params.replace(**theta))
-        return out, final.error
+        return out, dem.error(final)
 
     if mode == "reverse":
         g = jax.value_and_grad(value, has_aux=True)
@@ -122,62 +123,71 @@ def _compiled(dem, observable, n_steps: int, k: int, wrt: tuple, mode: str):
     raise ValueError(f"mode = {mode!r} must be 'reverse', 'forward' or 'value'")
 
 
-def sensitivity(dem, state, params, wrt=("amplitude",), observable: str = "etk", n_steps: int = 1000,
+def _fields(wrt, params) -> list[str]:
+    from .config import param_field
+
+    fields = [param_field(n) for n in wrt]
+    bad = [n for n, f in zip(wrt, fields) if f not in params._fields]
+    if bad:
+        raise ValueError(f"wrt names {bad} are not traced parameters")
+    return fields
+
+
+def sensitivity(dem, state, params, wrt=("vibration.amplitude",), observable: str = "etk", n_steps: int = 1000,
                 checkpoint_every: int | None = None, mode: str = "reverse", max_reallocations: int = 4) -> Sensitivity:
     """d(time-averaged observable)/d(params[wrt]) over ``n_steps`` steps from ``state``.
 
     Args:
-      dem, state, params: a built scene (``dem.model.build``), its state and
+      dem, state, params: a model (``vigs_jax.build``), its state and
         :class:`~vigs_jax.config.Params` (jax arrays).
-      wrt: names of Params fields (scalars) to differentiate.
-      observable: a key of :data:`OBSERVABLES` (or a callable (dem, s, p) -> scalar).
+      wrt: dotted config keys of traced parameters (``vibration.amplitude``,
+        ``material.restitution``, ``fluid.viscosity``, ...; ``config.PARAM_KEYS``).
+        Bare Params field names are accepted too. The grad dict is keyed as given.
+      observable: a key of :data:`OBSERVABLES` (or a callable (model, s, p) -> scalar).
       n_steps: horizon in DEM steps; checkpoint_every: chunk length (divides n_steps).
       mode: 'reverse' (one backward pass for all parameters) or 'forward' (one
         jvp per parameter, no stored trajectory).
     Returns:
-      :class:`Sensitivity`. A neighbour-list overflow re-allocates the buffers
-      and repeats the computation; any other error bit is returned, not hidden.
+      :class:`Sensitivity`. A buffer overflow re-allocates the buffers and repeats
+      the computation (runner.replaying); any other error bit is returned, not hidden.
     """
-    from .dem.model import ERR_ANY_OVERFLOW
+    from .runner import replaying
 
-    bad = [n for n in wrt if n not in params._fields]
-    if bad:
-        raise ValueError(f"wrt names {bad} are not Params fields (allowed: {', '.join(params._fields)})")
+    fields = _fields(wrt, params)
     if isinstance(observable, str) and observable not in OBSERVABLES:
         raise ValueError(f"observable = {observable!r} is not one of {sorted(OBSERVABLES)}")
-    if observable == "hydro_force" and state.hydro is None:
+    if observable == "hydro_force" and dem.scene.fluid is None:
         raise ValueError("observable 'hydro_force' needs an immersed scene (fluid.enabled: true)")
     k = checkpoint_every or _default_chunk(n_steps)
     if k < 1 or n_steps % k:
         raise ValueError(f"checkpoint_every = {k} must be >= 1 and divide n_steps = {n_steps}")
-    theta = {n: jnp.asarray(getattr(params, n)) for n in wrt}
-    fn = _compiled(dem, observable, n_steps, k, tuple(wrt), mode)
-    for _ in range(max_reallocations + 1):
-        (val, err), grads = fn(theta, state, params)
-        err = int(err)
-        if not err & ERR_ANY_OVERFLOW:
-            return Sensitivity(float(val), {n: float(grads[n]) for n in wrt}, err)
-        state = dem.reallocate(state, params, which=err & ERR_ANY_OVERFLOW)
-    raise RuntimeError("neighbour list kept overflowing in sensitivity(); raise scene.neighbor.capacity_multiplier")
+    theta = {f: jnp.asarray(getattr(params, f)) for f in fields}
+    fn = _compiled(dem, observable, n_steps, k, tuple(fields), mode)
+    ((val, err), grads), _, _, _ = replaying(
+        lambda s, p: fn(theta, s, p), state, params, error_of=lambda o: o[0][1], reallocate=dem.reallocate,
+        max_replays=max_reallocations, what="sensitivity()")
+    return Sensitivity(float(val), {n: float(grads[f]) for n, f in zip(wrt, fields)}, int(err))
 
 
-def ensemble_sensitivity(dem, states, params, wrt=("amplitude",), observable: str = "etk", n_steps: int = 1000,
-                         checkpoint_every: int | None = None) -> dict:
+def ensemble_sensitivity(dem, states, params, wrt=("vibration.amplitude",), observable: str = "etk",
+                         n_steps: int = 1000, checkpoint_every: int | None = None) -> dict:
     """Ensemble estimator of d<observable>/d(param) for long-time averages.
 
     ``states``: a batch (leading axis M, e.g. ``run.stack_states`` of snapshots
     of one trajectory spaced by more than the decorrelation time) of starting
-    states on the attractor. Each member's reverse-mode gradient over the short
+    states on the attractor (``model.stack`` of states; ``wrt``: dotted keys as in
+    :func:`sensitivity`). Each member's reverse-mode gradient over the short
     horizon ``n_steps`` is computed (vmapped); returns {'mean': {name: ...},
     'stderr': {...}, 'samples': {name: (M,)}, 'value': mean observable,
     'errors': (M,) error bits}.
     """
+    fields = _fields(wrt, params)
     k = checkpoint_every or _default_chunk(n_steps)
-    theta = {n: jnp.asarray(getattr(params, n)) for n in wrt}
+    theta = {f: jnp.asarray(getattr(params, f)) for f in fields}
     fn = _ensemble_fn(dem, observable, n_steps, k)
     (vals, errs), grads = fn(theta, states, params)
     m = vals.shape[0]
-    samples = {n: np.asarray(grads[n]) for n in wrt}
+    samples = {n: np.asarray(grads[f]) for n, f in zip(wrt, fields)}
     return {"mean": {n: float(samples[n].mean()) for n in wrt},
             "stderr": {n: float(samples[n].std(ddof=1) / np.sqrt(m)) if m > 1 else float("nan") for n in wrt},
             "samples": samples, "value": float(np.mean(vals)), "errors": np.asarray(errs)}
@@ -187,7 +197,7 @@ def ensemble_sensitivity(dem, states, params, wrt=("amplitude",), observable: st
 def _ensemble_fn(dem, observable, n_steps: int, k: int):
     def value(theta, state, params):
         out, final = time_average(dem, observable, n_steps, k)(state, params.replace(**theta))
-        return out, final.error
+        return out, dem.error(final)
 
     g = jax.value_and_grad(value, has_aux=True)
     return jax.jit(jax.vmap(g, in_axes=(None, 0, None)))

@@ -236,6 +236,7 @@ def case_mesh():
 
 @functools.lru_cache(maxsize=32)
 def sharded_chunk_fn(dem, steps_per_series: int, series_per_snap: int, n_snap: int, mesh):
+    # lru_cache: the mesh is not a jit static argument; the model hashes by its scene
     """The driver's batched chunk, ``shard_map``-ped over the mesh's 'case' axis.
 
     In: (state, params) with a leading case axis. Out: (state, (snaps, series)),
@@ -243,7 +244,7 @@ def sharded_chunk_fn(dem, steps_per_series: int, series_per_snap: int, n_snap: i
     """
     from jax.sharding import PartitionSpec as P
 
-    from .run import chunk_body
+    from .runner import chunk_body
 
     body = chunk_body(dem, steps_per_series, series_per_snap, n_snap, batched=True)
     f = jax.shard_map(body, mesh=mesh, in_specs=(P("case"), P("case")),
@@ -297,12 +298,15 @@ class SweepResult(dict):
 def run_sweep(sweep: Sweep, out_path, progress: bool = True, mesh=None) -> SweepResult:
     """Run every case of ``sweep`` in batches and write ``out_path`` (.h5) and its .csv.
 
-    Returns the summary (see module docstring). Process 0 writes the files; all
-    processes must call this with the same sweep.
+    The runner with a batched, sharded state and the "mask" policy: a case that
+    trips a guard is put back to the chunk's start, marked failed, and the others
+    go on. Returns the summary (see module docstring). Process 0 writes the
+    files; all processes must call this with the same sweep.
     """
-    from .dem.model import build
+    from . import runner
+    from .models import build
     from .packing import initial_state
-    from .run import Progress, error_message, stack_states
+    from .run import Progress, ProgressObserver
 
     mesh = mesh or case_mesh()
     n_dev = mesh.devices.size
@@ -311,16 +315,16 @@ def run_sweep(sweep: Sweep, out_path, progress: bool = True, mesh=None) -> Sweep
     B_l = B * local_devs // n_dev
     lo_l = jax.process_index() * B_l          # this process's rows of a batch (mesh is process-ordered)
     cfg0 = sweep.configs[0]
-    dem = build(cfg0.scene)
+    model = build(cfg0.scene)
     params_all = [jax.tree_util.tree_map(np.asarray, c.params) for c in sweep.configs]
-    state0 = initial_state(cfg0, dem, jax.tree_util.tree_map(jnp.asarray, params_all[0]), progress=progress)
+    state0 = initial_state(cfg0, model, jax.tree_util.tree_map(jnp.asarray, params_all[0]), progress=progress)
     sps, spp = cfg0.steps_per_series(), cfg0.series_per_snapshot()
-    dt = float(cfg0.raw["time"]["dt"])
+    dt = cfg0.nominal_dt() if hasattr(cfg0, "nominal_dt") else float(cfg0.raw["time"]["dt"])
     snap_dt = sps * spp * dt
     n_total = int(round(cfg0.run.duration / snap_dt))
     k = cfg0.run.chunk_snapshots
-    writer = SweepWriter(out_path, sweep, dem, n_total, spp) if jax.process_index() == 0 else None
-    acc = _Accumulator(sweep, dem)
+    writer = SweepWriter(out_path, sweep, model, n_total, spp) if jax.process_index() == 0 else None
+    acc = _Accumulator(sweep, model)
     status = ["pending"] * sweep.n_cases
     try:
         for b0 in range(0, sweep.n_cases, B):
@@ -328,40 +332,25 @@ def run_sweep(sweep: Sweep, out_path, progress: bool = True, mesh=None) -> Sweep
             real = np.arange(b0, b0 + B) < sweep.n_cases
             mine = idx[lo_l:lo_l + B_l]
             p_local = jax.tree_util.tree_map(lambda *x: np.stack(x), *[params_all[i] for i in mine])
-            s_local = stack_states([state0] * B_l)
+            s_local = model.stack([state0] * B_l)
             # forces of the shared packing with each case's own material
-            s_local = _evaluate_batch(dem)(s_local, jax.tree_util.tree_map(jnp.asarray, p_local))
-            s_local = s_local.set(counts=jnp.zeros_like(s_local.counts))
+            s_local = _evaluate_batch(model)(s_local, jax.tree_util.tree_map(jnp.asarray, p_local))
             state, params = _globalize(s_local, mesh), _globalize(p_local, mesh)
             failed = np.zeros(B, bool)
             for c in idx[real]:
                 status[c] = "running"
             if writer:
                 writer.set_status(status)
+            step = runner.snapshot_stepper(
+                model, params, steps_per_series=sps, series_per_snap=spp, snap_dt=snap_dt,
+                n_snap=lambda t: min(k, n_total - int(round(t / snap_dt))), batched=True, fit=False, max_replays=7,
+                fn=lambda n: sharded_chunk_fn(model, sps, spp, n, mesh), codes=lambda e: _allgather(_local(e)),
+                reallocate=lambda s, p, w: _reallocate(model, s, p, w, mesh), failed=failed,
+                restore=lambda new, old, m: _restore(model, new, old, m, mesh))
             bar = Progress(cfg0.run.duration, progress, label=f"batch {b0 // B + 1}/{-(-sweep.n_cases // B)} t")
-            done, t = 0, 0.0
-            while done < n_total:
-                n = min(k, n_total - done)
-                state, snaps, series, newly = _advance(dem, state, params, sps, spp, n, mesh, failed)
-                t_new = t + n * snap_dt
-                for j in np.flatnonzero(newly):
-                    c = int(idx[j])
-                    if real[j]:
-                        status[c] = "failed: " + error_message(int(newly[j]), t_new)
-                failed |= newly.astype(bool)
-                snaps_g = {key: _allgather_series(_local(v, 1), 1) for key, v in snaps.items()
-                           if sweep.store_particles or key in ("pos", "vel", "wall_y")}
-                series_g = {key: _allgather_series(_local(v, 2), 2) for key, v in series.items()}
-                keep = real & ~failed
-                times = t + snap_dt * np.arange(1, n + 1)
-                acc.add(idx[keep], times, {key: v[:, keep] for key, v in snaps_g.items()},
-                        t + sps * dt * np.arange(1, n * spp + 1),
-                        {key: v.reshape((-1,) + v.shape[2:])[:, keep] for key, v in series_g.items()})
-                if writer:
-                    writer.write_chunk(done, idx[keep], keep, snaps_g, series_g)
-                t, done = t_new, done + n
-                bar.update(t)
-            bar.close()
+            obs = _BatchObserver(sweep, idx, real, failed, status, writer, acc, sps * dt)
+            runner.drive(step, state, 0.0, lambda t: int(round(t / snap_dt)) >= n_total,
+                         [obs, ProgressObserver(bar, 0.0)], policy="mask")
             for j, c in enumerate(idx):
                 if real[j] and not failed[j]:
                     status[c] = "done"
@@ -384,59 +373,69 @@ def run_sweep(sweep: Sweep, out_path, progress: bool = True, mesh=None) -> Sweep
     return out
 
 
-@functools.lru_cache(maxsize=8)
-def _evaluate_batch(dem):
-    """Each case's forces at the shared packing under its own parameters.
+class _BatchObserver:
+    """Per chunk of a batch: statuses of newly failed cases, the accumulator, the writer."""
 
-    Contact histories restart from zero, as in ``init_state`` (evaluating on top of
-    the settled histories would add the layer's first tangential increment twice).
+    def __init__(self, sweep, idx, real, failed, status, writer, acc, series_dt: float):
+        self.sweep, self.idx, self.real, self.failed, self.status = sweep, idx, real, failed, status
+        self.writer, self.acc, self.series_dt, self.done = writer, acc, series_dt, 0
+
+    def on_chunk(self, chunk, t0):
+        from .errors import message
+
+        snaps, series, n = chunk.record
+        for j in np.flatnonzero(chunk.stop):
+            if self.real[j]:
+                self.status[int(self.idx[j])] = "failed: " + message(int(chunk.stop[j]), chunk.t)
+        snaps_g = {key: _allgather_series(_local(v, 1), 1) for key, v in snaps.items()
+                   if self.sweep.store_particles or key in ("pos", "vel", "wall_y")}
+        series_g = {key: _allgather_series(_local(v, 2), 2) for key, v in series.items()}
+        keep = self.real & ~self.failed
+        times = t0 + (chunk.t - t0) / n * np.arange(1, n + 1)
+        spp = next(iter(series_g.values())).shape[1]
+        self.acc.add(self.idx[keep], times, {key: v[:, keep] for key, v in snaps_g.items()},
+                     t0 + self.series_dt * np.arange(1, n * spp + 1),
+                     {key: v.reshape((-1,) + v.shape[2:])[:, keep] for key, v in series_g.items()})
+        if self.writer:
+            self.writer.write_chunk(self.done, self.idx[keep], keep, snaps_g, series_g)
+        self.done += n
+
+    def close(self, status):
+        pass
+
+
+def _evaluate_batch(model):
+    """Each case's forces at the shared packing under its own parameters (jitted, vmapped).
+
+    Contact histories and counts restart from zero, as in ``init_state`` (evaluating
+    on top of the settled histories would add the layer's first tangential
+    increment twice).
     """
+    return functools.partial(_evaluate_batch_fn, model)
+
+
+@functools.partial(jax.jit, static_argnums=0)
+def _evaluate_batch_fn(model, state, params):
     def one(s, p):
+        d = model.particles(s)
         zero = lambda a: None if a is None else jnp.zeros_like(a)  # noqa: E731
-        s = s.set(pair_shear=zero(s.pair_shear), pair_roll=zero(s.pair_roll), wall_shear=zero(s.wall_shear),
-                  wall_roll=zero(s.wall_roll), pair_touch=jnp.zeros_like(s.pair_touch),
-                  wall_touch=jnp.zeros_like(s.wall_touch))
-        return dem.evaluate(s, p)
+        d = d.set(pair_shear=zero(d.pair_shear), pair_roll=zero(d.pair_roll), wall_shear=zero(d.wall_shear),
+                  wall_roll=zero(d.wall_roll), pair_touch=jnp.zeros_like(d.pair_touch),
+                  wall_touch=jnp.zeros_like(d.wall_touch))
+        d = model.dry_model.evaluate(d, p)
+        return model.with_particles(s, d.set(counts=jnp.zeros_like(d.counts)))
 
-    return jax.jit(jax.vmap(one))
-
-
-def _advance(dem, state, params, sps, spp, n, mesh, failed):
-    """One chunk of the batch with overflow replay; returns (state, snaps, series, new_failures).
-
-    new_failures: (B,) error codes of cases that tripped a stop guard in this
-    chunk (0 elsewhere); those cases are put back to the chunk's start state.
-    """
-    from .dem.model import ERR_ANY_OVERFLOW
-    from .run import ERR_STOP, SimulationError
-
-    fn = sharded_chunk_fn(dem, sps, spp, n, mesh)
-    for attempt in range(8):
-        new, (snaps, series) = fn(state, params)
-        codes = _allgather(_local(new.error))
-        stop = codes & ERR_STOP
-        stop[failed] = 0
-        # An overflow drops contacts, which can look like an overlap: a stop bit
-        # counts only once the chunk has been replayed with larger buffers.
-        healthy = ~failed & ((stop == 0) | (attempt == 0))
-        over = int(np.bitwise_or.reduce(codes[healthy] & ERR_ANY_OVERFLOW)) if healthy.any() else 0
-        healthy &= stop == 0
-        if not over:
-            if (stop != 0).any() or failed.any():
-                new = _restore(new, state, ~healthy, mesh)
-            return new, snaps, series, stop
-        state = _reallocate(dem, state, params, over, mesh)
-    raise SimulationError("neighbour list kept overflowing after re-allocation in a sweep batch; raise "
-                          "scene.neighbor.capacity_multiplier")
+    return jax.vmap(one)(state, params)
 
 
-def _restore(new, old, mask, mesh):
+def _restore(model, new, old, mask, mesh):
     """Cases in ``mask`` (global (B,)) take their state from ``old``, error bits cleared."""
     lo, n_l = _local_slice(mask.shape[0], mesh)
     m = mask[lo:lo + n_l]
     pick = lambda a, b: np.where(m.reshape((-1,) + (1,) * (a.ndim - 1)), b, a)  # noqa: E731
     local = jax.tree_util.tree_map(lambda a, b: pick(_local(a), _local(b)), new, old)
-    local = local.set(error=np.where(m, 0, local.error).astype(np.int32))
+    d = model.particles(local)
+    local = model.with_particles(local, d.set(error=np.where(m, 0, d.error).astype(np.int32)))
     return _globalize(local, mesh)
 
 
@@ -446,20 +445,20 @@ def _local_slice(B: int, mesh):
     return jax.process_index() * n_l, n_l
 
 
-def _reallocate(dem, state, params, which: int, mesh):
+def _reallocate(model, state, params, which: int, mesh):
     """Grow the overflowed buffers of every case to one common capacity (all processes agree)."""
-    from .dem.model import Capacities
-    from .run import reallocate, stack_states
+    from .dem.state import Capacities
+    from .dem.sizing import members
 
     local_s = jax.tree_util.tree_map(lambda a: jnp.asarray(_local(a)), state)
     local_p = jax.tree_util.tree_map(lambda a: jnp.asarray(_local(a)), params)
-    grown = reallocate(dem, local_s, local_p, batched=True, which=which)
-    caps = np.array([[-1 if c is None else c for c in dem.capacities(grown)]])
+    grown = model.reallocate_batch(local_s, local_p, which)
+    caps = np.array([[-1 if c is None else c for c in model.capacities(grown)]])
     target = _allgather(caps).max(axis=0)
     target = Capacities(*(None if c < 0 else int(c) for c in target))
-    if dem.capacities(grown) != target:
-        members = [jax.tree_util.tree_map(lambda a: a[b], (local_s, local_p)) for b in range(local_s.pos.shape[0])]
-        grown = stack_states([dem.resize(s, p, target) for s, p in members])
+    if model.capacities(grown) != target:
+        pairs = zip(members(local_s), members(local_p, model.particles(local_s).pos.shape[0]))
+        grown = model.stack([model.resize(s, p, target) for s, p in pairs])
     return _globalize(grown, mesh)
 
 

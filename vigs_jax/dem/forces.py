@@ -1,0 +1,178 @@
+"""Contact forces of one DEM evaluation, as separate pure functions.
+
+``evaluate`` composes them: sphere-sphere and sphere-layer pairs from the
+neighbour list (compacted to the touching slots), the side wall and lids from
+the wall candidates, the new-contact counters (paper Fig. 8) and the guards.
+Every function takes the DEM model ``dem`` (static geometry) first.
+"""
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax.numpy as jnp
+from jax_md.partition import PartitionErrorCode as PEC
+
+from ..errors import Error
+from . import walls
+from .contact import contact_forces, elastic_energy, material
+from .layer import all_motion, all_positions
+from .state import State, sphere_mass
+
+
+def _material(params):
+    return material(params.youngs_modulus, params.poisson_ratio, params.restitution,
+                    params.friction, params.rolling_friction)
+
+
+def _law_options(scene) -> dict:
+    return dict(rolling_model=scene.rolling_model, limit_force=scene.limit_force,
+                tangential_damping=scene.tangential_damping)
+
+
+class PairOut(NamedTuple):
+    """Pair forces on the free spheres and the per-slot results of the list."""
+
+    force: jnp.ndarray       # (N, 3) [N]
+    torque: jnp.ndarray      # (N, 3) [N m]
+    shear: jnp.ndarray       # (C, 3) new tangential history
+    roll: object             # (C, 3) or None
+    touch: jnp.ndarray       # (C,) bool
+    active: jnp.ndarray      # (K,) int32 touching slots
+    active_over: jnp.ndarray  # () bool: more touching slots than K
+    delta: jnp.ndarray       # (C,) overlap [m] (-1 where no pair)
+    to_layer: jnp.ndarray    # (C,) bool
+    y_mid: jnp.ndarray       # (C,) pair midpoint height [m]
+
+
+def pair_forces(dem, state: State, params) -> PairOut:
+    """Sphere-sphere and sphere-layer contacts of the list, the law run on the touching slots only."""
+    sc = dem.scene
+    n, ntot = sc.n_particles, dem.spec.n_total
+    dtp = state.pos.dtype
+    rad = jnp.asarray(sc.radius, dtp)
+    m = sphere_mass(params.density, sc.radius)
+    allpos, allvel, allomega = all_motion(dem.wall_sites, state, params)
+    idx, shear, roll = state.nbr.idx, state.pair_shear, state.pair_roll
+    cap0 = idx.shape[1]
+    if cap0 == 0:  # a lone sphere has an empty list: use one empty slot (static)
+        idx = jnp.full((2, 1), ntot, idx.dtype)
+        shear = jnp.zeros((1, 3), dtp)
+        roll = None if roll is None else jnp.zeros((1, 3), dtp)
+    i, j = idx[0], idx[1]
+    cap = i.shape[0]
+    valid = i < ntot
+    ii, jj = jnp.where(valid, i, 0), jnp.where(valid, j, 0)
+    dr = allpos[ii] - allpos[jj]
+    r2 = jnp.sum(dr * dr, axis=-1)
+    ok = valid & (r2 > 0)
+    delta = jnp.where(ok, 2.0 * rad - jnp.sqrt(jnp.where(ok, r2, 1.0)), -1.0)
+    touch = delta > 0
+    # Compact the touching slots (K of C) and run the contact law on those only.
+    k = state.pair_active.shape[0]
+    (act,) = jnp.nonzero(touch, size=k, fill_value=cap)
+    act = act.astype(jnp.int32)
+    on = act < cap
+    sl = jnp.where(on, act, 0)
+    ai, aj = ii[sl], jj[sl]
+    a_r = jnp.sqrt(jnp.where(on, r2[sl], 1.0))
+    a_delta = jnp.where(on, delta[sl], -1.0)
+    ones = jnp.ones_like(a_delta)
+    out = contact_forces(a_delta, dr[sl] / a_r[:, None], allvel[ai], allvel[aj], allomega[ai], allomega[aj],
+                         rad * ones, rad * ones, 0.5 * rad * ones, 0.5 * m * ones, False,
+                         shear[sl], None if roll is None else roll[sl], _material(params), params.dt,
+                         **_law_options(sc))
+    seg = jnp.where(on, ai, ntot)
+    segj = jnp.where(on, aj, ntot)
+    f_all = jnp.zeros((ntot + 1, 3), dtp).at[seg].add(out.force_i).at[segj].add(-out.force_i)
+    t_all = jnp.zeros((ntot + 1, 3), dtp).at[seg].add(out.torque_i).at[segj].add(out.torque_j)
+    scatter = lambda a: jnp.zeros((cap0,) + a.shape[1:], a.dtype).at[act].set(a, mode="drop")  # noqa: E731
+    return PairOut(f_all[:n], t_all[:n], scatter(out.shear), None if out.roll is None else scatter(out.roll),
+                   touch[:cap0], act, jnp.sum(touch) > k, delta, j >= n,
+                   0.5 * (allpos[ii, 1] + allpos[jj, 1]))
+
+
+class WallOut(NamedTuple):
+    """Side-wall and lid forces on the free spheres and the per-candidate results."""
+
+    force: jnp.ndarray   # (N, 3) [N]
+    torque: jnp.ndarray  # (N, 3) [N m]
+    shear: jnp.ndarray   # (Cw, 3)
+    roll: object         # (Cw, 3) or None
+    touch: jnp.ndarray   # (Cw,) bool
+    delta: jnp.ndarray   # (Cw,) overlap [m]
+    wall_id: jnp.ndarray  # (Cw,) which wall (walls.SIDE, ...)
+
+
+def wall_forces(dem, state: State, params) -> WallOut:
+    """Side wall, bottom lid, top lid: the candidate rows only (m* = m, R* = R)."""
+    sc = dem.scene
+    n = sc.n_particles
+    dtp = state.pos.dtype
+    rad = jnp.asarray(sc.radius, dtp)
+    m = sphere_mass(params.density, sc.radius)
+    w_delta, w_en, w_i, w_id = walls.geometry(state.pos, state.wall_rows, rad, sc.cyl_radius, sc.cyl_height)
+    cw = w_delta.shape[0]
+    w1 = jnp.ones_like(w_delta)
+    vel_pad = jnp.concatenate([state.vel, jnp.zeros((1, 3), dtp)])
+    om_pad = jnp.concatenate([state.omega, jnp.zeros((1, 3), dtp)])
+    out = contact_forces(w_delta, w_en, vel_pad[w_i], jnp.zeros((cw, 3), dtp), om_pad[w_i],
+                         jnp.zeros((cw, 3), dtp), rad * w1, rad * w1, rad * w1, m * w1, True,
+                         state.wall_shear, state.wall_roll, _material(params), params.dt, **_law_options(sc))
+    force = jnp.zeros((n + 1, 3), dtp).at[w_i].add(out.force_i)[:n]
+    torque = jnp.zeros((n + 1, 3), dtp).at[w_i].add(out.torque_i)[:n]
+    return WallOut(force, torque, out.shear, out.roll, out.touching, w_delta, w_id)
+
+
+def new_contacts(dem, state: State, pairs: PairOut, wall: WallOut) -> jnp.ndarray:
+    """(5,) int32 contacts that began at this evaluation (COUNT_COLUMNS): layer, low and
+    high particle pairs (split at scene.count_split_height), side wall, lids."""
+    new_pair = pairs.touch & ~state.pair_touch
+    low = pairs.y_mid[:new_pair.shape[0]] <= dem.scene.count_split_height
+    to_layer = pairs.to_layer[:new_pair.shape[0]]
+    new_wall = wall.touch & ~state.wall_touch
+    return jnp.stack([
+        jnp.sum(new_pair & to_layer), jnp.sum(new_pair & ~to_layer & low),
+        jnp.sum(new_pair & ~to_layer & ~low), jnp.sum(new_wall & (wall.wall_id == walls.SIDE)),
+        jnp.sum(new_wall & (wall.wall_id != walls.SIDE))]).astype(jnp.int32)
+
+
+def guards(dem, state: State, pairs: PairOut, wall: WallOut) -> jnp.ndarray:
+    """() int32 error bits of this evaluation: list overflows, overlap, escape."""
+    sc = dem.scene
+    x, y, z = state.pos[:, 0], state.pos[:, 1], state.pos[:, 2]
+    max_delta = jnp.maximum(jnp.max(pairs.delta, initial=0.0), jnp.max(wall.delta, initial=0.0))
+    escaped = jnp.any((x * x + z * z > sc.cyl_radius**2) | (y < 0) | (y > sc.cyl_height))
+    code = state.nbr.error.code
+    err = jnp.where(code & PEC.NEIGHBOR_LIST_OVERFLOW, int(Error.NEIGHBOR_OVERFLOW), 0)
+    err = err | jnp.where(code & PEC.CELL_LIST_OVERFLOW, int(Error.CELL_OVERFLOW), 0)
+    err = err | jnp.where(max_delta > sc.max_overlap * 2 * sc.radius, int(Error.OVERLAP), 0)
+    err = err | jnp.where(escaped, int(Error.ESCAPED), 0)
+    return err | jnp.where(pairs.active_over, int(Error.ACTIVE_OVERFLOW), 0)
+
+
+def evaluate(dem, state: State, params) -> State:
+    """Contact forces/torques at the state's positions; updates histories, counts and error bits."""
+    pairs = pair_forces(dem, state, params)
+    wall = wall_forces(dem, state, params)
+    counts = state.counts + new_contacts(dem, state, pairs, wall)
+    err = state.error | guards(dem, state, pairs, wall)
+    return state.set(force=pairs.force + wall.force, torque=pairs.torque + wall.torque, pair_shear=pairs.shear,
+                     pair_roll=pairs.roll, pair_touch=pairs.touch, pair_active=pairs.active,
+                     wall_shear=wall.shear, wall_roll=wall.roll, wall_touch=wall.touch, counts=counts,
+                     error=err.astype(jnp.int32))
+
+
+def potential_energy(dem, state: State, params):
+    """Gravitational (zero at y = 0) plus Hertz elastic energy of all contacts [J]."""
+    sc = dem.scene
+    m = sphere_mass(params.density, sc.radius)
+    mat = _material(params)
+    grav = -m * jnp.sum(state.pos @ params.gravity)
+    allpos = all_positions(dem.wall_sites, state.pos, state.phase, params)
+    i, j = state.nbr.idx
+    valid = i < dem.spec.n_total
+    dr = allpos[jnp.where(valid, i, 0)] - allpos[jnp.where(valid, j, 0)]
+    delta = jnp.where(valid, 2 * sc.radius - jnp.sqrt(jnp.sum(dr * dr, -1) + 1e-300), -1.0)
+    e_pair = jnp.sum(elastic_energy(delta, 0.5 * sc.radius, mat.y_eff))
+    w_delta = walls.gaps(state.pos, sc.radius, sc.cyl_radius, sc.cyl_height)
+    return grav + e_pair + jnp.sum(elastic_energy(w_delta, sc.radius, mat.y_eff))

@@ -1,0 +1,55 @@
+"""Traced list maintenance: the skin test, the pair-list and wall-candidate rebuilds.
+
+Contact histories (tangential spring, EPSD2 torque, touching flag) are carried
+across every rebuild by partner identity (neighbors.remap_history).
+"""
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+from ..errors import Error
+from . import neighbors as nb
+from . import walls
+from .layer import all_positions
+from .state import State
+
+
+def pair_history(state: State):
+    return (state.pair_shear, state.pair_roll, state.pair_touch)
+
+
+def with_pair_history(state: State, hist) -> State:
+    return state.set(pair_shear=hist[0], pair_roll=hist[1], pair_touch=hist[2])
+
+
+def needs_rebuild(dem, state: State, params) -> jnp.ndarray:
+    """() bool: the two largest displacements since the last build add up to the skin."""
+    return nb.needs_rebuild(dem.spec, state.nbr, all_positions(dem.wall_sites, state.pos, state.phase, params))
+
+
+def rebuild_walls(dem, state: State, capacity: int) -> State:
+    """New wall candidates (``capacity`` rows), history carried over by row identity."""
+    sc = dem.scene
+    rows, over = walls.candidates(state.pos, sc.radius, sc.cyl_radius, sc.cyl_height, sc.skin, capacity)
+    n3 = 3 * sc.n_particles
+    as_pairs = lambda r: jnp.stack([jnp.where(r < n3, 0, n3), r])  # noqa: E731  (keys = rows)
+    hist = nb.remap_history(as_pairs(state.wall_rows), as_pairs(rows), n3,
+                            (state.wall_shear, state.wall_roll, state.wall_touch))
+    err = state.error | jnp.where(over, int(Error.WALL_OVERFLOW), 0)
+    return state.set(wall_rows=rows, wall_shear=hist[0], wall_roll=hist[1], wall_touch=hist[2],
+                     error=err.astype(jnp.int32))
+
+
+def rebuild(dem, state: State, params) -> State:
+    """Rebuild the pair list (jax-md's own skin/2 test always agrees when
+    :func:`needs_rebuild` is true) and the wall candidates, carrying the history."""
+    allpos = all_positions(dem.wall_sites, state.pos, state.phase, params)
+    new = dem.nbr_fns.update(nb.to_box(dem.spec, allpos), state.nbr)
+    hist = nb.remap_history(state.nbr.idx, new.idx, dem.spec.n_total, pair_history(state))
+    state = with_pair_history(state.set(nbr=new), hist)
+    return rebuild_walls(dem, state, state.wall_rows.shape[0])
+
+
+def maybe_rebuild(dem, state: State, params) -> State:
+    return jax.lax.cond(needs_rebuild(dem, state, params), lambda s: rebuild(dem, s, params), lambda s: s, state)

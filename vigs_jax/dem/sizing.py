@@ -1,0 +1,176 @@
+"""Host-side buffer sizing: allocation, re-allocation after an overflow, shrinking.
+
+Every buffer of a :class:`State` (pair-list slots, touching pairs, wall
+candidates, cell-list slots) has a static size. One rule sizes them all
+(:func:`resize`): each buffer is at least what the current positions need times
+``scene.capacity_multiplier`` and at least what the caller asks for, rounded up
+by :func:`quantize` so that a run meets few distinct shapes (few compiles).
+``allocate`` (a new state), ``reallocate`` (after an overflow: 1.5x what
+overflowed) and ``fit`` (shrink a buffer grown far beyond the need) only choose
+what to ask for. All are host calls (they read array values).
+"""
+from __future__ import annotations
+
+import dataclasses as _dc
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ..errors import OVERFLOW, Error
+from . import neighbors as nb
+from . import walls
+from .forces import evaluate
+from .layer import all_positions
+from .lists import pair_history, rebuild_walls, with_pair_history
+from .state import Capacities, State
+
+
+def _round_up(n: int, k: int) -> int:
+    return int(-(-n // k) * k)
+
+
+def quantize(n: int) -> int:
+    """Smallest buffer size >= n among 64 * 2^(k/2) (rounded to 64): few distinct
+    shapes, hence few recompiles, at most ~41 % slack."""
+    size = 64
+    k = 0
+    while size < n:
+        k += 1
+        size = _round_up(int(64 * 2 ** (k / 2)), 64)
+    return size
+
+
+def with_capacity(nbr, pairs: int, cells, n_total: int):
+    """``nbr`` padded with empty slots to ``quantize(pairs)``, but not past
+    jax-md's limit of N (N - 1) / 2 pairs; cell list ``cells``."""
+    cap = min(quantize(max(pairs, 1)), n_total * (n_total - 1) // 2)
+    pad = jnp.full((2, cap - nbr.idx.shape[1]), n_total, nbr.idx.dtype)
+    return _dc.replace(nbr, idx=jnp.concatenate([nbr.idx, pad], axis=1), max_occupancy=cap,
+                       cell_list_capacity=cells)
+
+
+def grown(caps: Capacities, which: int, factor: float = 1.5) -> Capacities:
+    """``caps`` with the buffers named by the overflow bits in ``which`` grown."""
+    g = lambda n, bit: n if n is None or not which & bit else int(math.ceil(n * factor))  # noqa: E731
+    return Capacities(g(caps.pairs, Error.NEIGHBOR_OVERFLOW), g(caps.active, Error.ACTIVE_OVERFLOW),
+                      g(caps.walls, Error.WALL_OVERFLOW), g(caps.cells, Error.CELL_OVERFLOW))
+
+
+def capacities(state: State) -> Capacities:
+    """The buffer sizes of a state (or of a batch: trailing axes)."""
+    return Capacities(state.nbr.idx.shape[-1], state.pair_active.shape[-1], state.wall_rows.shape[-1],
+                      state.nbr.cell_list_capacity)
+
+
+def cell_occupancy(dem, state: State, params) -> int:
+    """Most spheres in one cell of the cell list now."""
+    if state.nbr.cell_size is None:
+        return 0
+    pos = np.asarray(nb.to_box(dem.spec, all_positions(dem.wall_sites, state.pos, state.phase, params)))
+    _, counts = np.unique(np.floor(pos / state.nbr.cell_size).astype(np.int64), axis=0, return_counts=True)
+    return int(counts.max())
+
+
+def occupancy(dem, state: State, params) -> Capacities:
+    """What the buffers hold now: pairs in the list at the last rebuild, touching
+    pairs, wall candidates, most spheres in one cell."""
+    return Capacities(int(np.sum(np.asarray(state.nbr.idx[0]) < dem.spec.n_total)),
+                      int(np.sum(np.asarray(state.pair_touch))),
+                      int(np.sum(np.asarray(state.wall_rows) < 3 * dem.scene.n_particles)),
+                      cell_occupancy(dem, state, params))
+
+
+def resize(dem, state: State, params, caps: Capacities) -> State:
+    """Rebuild the lists now with capacities at least ``caps`` (the one sizing rule,
+    see the module docstring; cells None = what the positions need). History is
+    carried over by partner identity; overflow bits are cleared."""
+    sc = dem.scene
+    allpos = nb.to_box(dem.spec, all_positions(dem.wall_sites, state.pos, state.phase, params))
+    new = dem.nbr_fns.allocate(allpos)  # jax-md sizes the list: occupancy x capacity_multiplier
+    cells = new.cell_list_capacity
+    if cells is not None:
+        cells = max(cells, caps.cells or 0)
+    new = with_capacity(new, max(caps.pairs, new.idx.shape[1]), cells, dem.spec.n_total)
+    cap = new.idx.shape[1]
+    hist = nb.remap_history(state.nbr.idx, new.idx, dem.spec.n_total, pair_history(state))
+    state = with_pair_history(state.set(nbr=new), hist)
+    k = quantize(max(caps.active, int(np.sum(np.asarray(hist[2])) * sc.capacity_multiplier)))
+    state = state.set(pair_active=jnp.full((k,), cap, jnp.int32))
+    cw = max(caps.walls, walls.initial_capacity(state.pos, sc.radius, sc.cyl_radius, sc.cyl_height,
+                                                sc.skin, sc.capacity_multiplier))
+    state = rebuild_walls(dem, state, quantize(cw))
+    return state.set(error=state.error & ~int(OVERFLOW))
+
+
+def allocate(dem, pos, params, vel=None, omega=None) -> State:
+    """A state at ``pos`` (N, 3) [m], at rest unless vel/omega are given, with its
+    buffers sized by :func:`resize` and the forces of this configuration evaluated
+    (not counted as new contacts)."""
+    sc = dem.scene
+    dt = jnp.dtype(sc.dtype)
+    n = sc.n_particles
+    pos = jnp.asarray(pos, dt)
+    zeros = jnp.zeros((n, 3), dt)
+    phase = jnp.zeros((3,), dt)
+    allpos = all_positions(dem.wall_sites, pos, phase, params)
+    nbr = dem.nbr_fns.allocate(nb.to_box(dem.spec, allpos))
+    cap = nbr.idx.shape[1]
+    roll = sc.rolling_model == "epsd2"
+    empty = lambda c: jnp.zeros((c, 3), dt)  # noqa: E731
+    state = State(pos=pos, vel=zeros if vel is None else jnp.asarray(vel, dt),
+                  omega=zeros if omega is None else jnp.asarray(omega, dt), force=zeros, torque=zeros,
+                  phase=phase, step=jnp.zeros((), jnp.int32), nbr=nbr, pair_shear=empty(cap),
+                  pair_roll=empty(cap) if roll else None, pair_touch=jnp.zeros((cap,), bool),
+                  pair_active=jnp.full((1,), cap, jnp.int32), wall_rows=jnp.full((1,), 3 * n, jnp.int32),
+                  wall_shear=empty(1), wall_roll=empty(1) if roll else None, wall_touch=jnp.zeros((1,), bool),
+                  counts=jnp.zeros((5,), jnp.int32), error=jnp.zeros((), jnp.int32))
+    # touching pairs: twice what touches now, and at least half the list (a bed that
+    # settles or is compressed by the layer touches in ~half its slots)
+    i, j = np.asarray(nbr.idx)
+    ok = i < dem.spec.n_total
+    p = np.asarray(allpos)
+    touching = int(np.sum(np.linalg.norm(p[i[ok]] - p[j[ok]], axis=-1) < 2 * sc.radius))
+    want = Capacities(0, max(int(touching * 2 * sc.capacity_multiplier), quantize(cap) // 2), 0, None)
+    state = resize(dem, state, params, want)
+    state = evaluate(dem, state, params)
+    return state.set(counts=jnp.zeros((5,), jnp.int32))
+
+
+def reallocate(dem, state: State, params, which: int = int(OVERFLOW), factor: float = 1.5) -> State:
+    """A copy of ``state`` whose overflowed buffers (``which`` bits) are ``factor`` x larger."""
+    return resize(dem, state, params, grown(capacities(state), which, factor))
+
+
+def fit(dem, state: State, params, slack: float = 1.6) -> State:
+    """Shrink the buffers when one holds more than ``slack`` x what the bed needs now.
+
+    A settled bed needs far more pairs than a fluidised one; keeping the settled
+    capacity would make every step carry mostly empty slots. New sizes: 1.15 x the
+    need (1.5 x for touching pairs, whose count swings over a cycle) times the
+    capacity multiplier; the cell list is re-sized to what the positions need.
+    """
+    if state.pos.ndim != 2:
+        return state
+    mult = dem.scene.capacity_multiplier
+    have, need = capacities(state), occupancy(dem, state, params)
+    margin = Capacities(64, 64, 64, 2)
+    if any(h is not None and h > slack * mult * n + m for h, n, m in zip(have, need, margin)):
+        return resize(dem, state, params, Capacities(int(1.15 * need.pairs * mult), int(1.5 * need.active * mult),
+                                                     int(1.15 * need.walls * mult), None))
+    return state
+
+
+def stack(states):
+    """Stack single-scene states of equal capacities into a batch along axis 0."""
+    caps = {capacities(s) for s in states}
+    if len(caps) != 1:
+        raise ValueError(f"states have different capacities {sorted(caps, key=str)}")
+    return jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *states)
+
+
+def members(batch, n: int | None = None) -> list:
+    """The single-scene states (or params) of a batch."""
+    n = jax.tree_util.tree_leaves(batch)[0].shape[0] if n is None else n
+    return [jax.tree_util.tree_map(lambda a: a[b], batch) for b in range(n)]

@@ -1,0 +1,125 @@
+"""One fluid step with immersed spheres (CFDEMcoupling cfdemSolverIB), and its state.
+
+In cfdemSolverIB's order (physics.md section 3), at the spheres' positions of
+the DEM step that completes a coupling interval:
+
+  1. solid fractions of the cells each sphere (free and layer) covers (ib.py);
+  2. hydrodynamic force and torque on each free sphere from the current fluid
+     fields, integral of rho_f (nu lap U - grad p) over its cells (the coupled
+     model holds it, with buoyancy, over the next DEM sub-cycle);
+  3. the whole-domain Navier-Stokes step, ignoring the particles (projection);
+  4. velocity correction to v_p + omega_p x r inside the spheres, and to zero
+     outside the cylinder (the side wall is a static immersed boundary);
+  5. a second projection (steps 4-5 repeated ``iterations`` times, multi-direct
+     forcing), lap(phi) = div U / dt_f, U -= dt_f grad phi, p += phi, so the
+     corrected field is divergence-free. CFDEM can add d(alpha)/dt to the
+     source (``fluid.ddt_voidfraction``, opt-in as in CFDEM): measured on a sphere
+     moving at 0.5 m/s at d/4 it makes the force oscillate at +-0.33 N, 50x the
+     drag (7e-3 N without it), as the discrete alpha jumps cell by cell; so off.
+
+Pressure is kinematic (p/rho_f) and excludes the hydrostatic part: gravity acts
+on the liquid through buoyancy only. This module knows nothing of the DEM: it
+takes sphere centres, velocities and angular velocities.
+"""
+from __future__ import annotations
+
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+from jax_md import dataclasses
+
+from . import ib, navier_stokes
+from .grid import Grid, max_abs, padded_velocity
+from .pressure import poisson_solver, project
+
+
+@dataclasses.dataclass
+class Hydro:
+    """Fluid and coupling state of an immersed scene (a pytree in State.hydro).
+
+    u: 3 face arrays of the grid shape, fluid velocity [m/s] (MAC, fluid/grid.py).
+    p: (nx, ny, nz) kinematic pressure without the hydrostatic part [m^2/s^2].
+    alpha: (nx, ny, nz) fluid fraction at the last correction.
+    s_wall: (nx, ny, nz) static solid fraction of the cylinder wall.
+    force, torque: (N, 3) stress force [N] and torque [N m] on the free spheres,
+      held until the next fluid step (buoyancy is added by the coupled model).
+    impulse: (3,) momentum the last velocity correction put into the fluid [kg m/s].
+    cfl: () max |u_c| dt_f / dx of the last fluid step.
+    """
+
+    u: Any
+    p: jnp.ndarray
+    alpha: jnp.ndarray
+    s_wall: jnp.ndarray
+    force: jnp.ndarray
+    torque: jnp.ndarray
+    impulse: jnp.ndarray
+    cfl: jnp.ndarray
+
+
+
+def fluid_fraction(grid: Grid, cov, s_wall, s_p=None):
+    """alpha = 1 - min(sum_p s_p + s_wall, 1) per cell; ``s_p``: the summed sphere
+    fractions if already scattered (else from ``cov``)."""
+    s_p = ib.scatter(grid, cov, cov.s) if s_p is None else s_p
+    return 1.0 - jnp.minimum(s_p + s_wall, 1.0)
+
+
+def ib_fluid_step(grid: Grid, h: Hydro, x, v, w, radius: float, rho, nu, dt, n_force=None, body=None,
+                  ddt_voidfraction: bool = False, iterations: int = 1) -> Hydro:
+    """One fluid step with immersed spheres (steps 1-5 of the module docstring).
+
+    Args:
+      grid: the fluid grid; h: the current :class:`Hydro`.
+      x, v, w: (P, 3) centres [m], velocities [m/s], angular velocities [rad/s]
+        of every immersed sphere (free ones first).
+      radius [m]; rho [kg/m^3]; nu [m^2/s]; dt: fluid step [s].
+      n_force: forces are returned for the first ``n_force`` spheres (default all).
+      body: optional (3,) body acceleration of the liquid [m/s^2] (validation cases).
+      iterations: correction + projection passes (multi-direct forcing, Luo et al.
+        2007). One pass (cfdemSolverIB, the default) leaves the projection's leak
+        through the spheres: at d/dx = 8 the force on a sphere of a simple cubic
+        array is 11-27 % below Zick & Homsy's for phi = 0.027-0.216; 3 passes:
+        -0.3 to -4.7 % (docs/fluid_validation.md), but with the explicit coupling
+        they blow up the dense paper bed within 15 ms (docs/vigs.md).
+    Returns:
+      the new :class:`Hydro` (force/torque on the spheres from the fields at the
+      start of the step, see the module docstring).
+    """
+    solve = poisson_solver(grid, str(x.dtype))
+    cov = ib.cover(grid, x, radius)
+    s_p, a, b = ib.rigid_moments(grid, cov, x, v, w)
+    n = x.shape[0] if n_force is None else n_force
+    pu = padded_velocity(h.u, grid)  # shared by the force and the predictor
+    f, t = ib.hydro_force(grid, jax.tree_util.tree_map(lambda q: q[:n], cov), h.u, h.p, rho, nu, pu)
+    u, p = navier_stokes.step(h.u, grid, solve, nu, dt, body, pu=pu)
+    coeffs = ib.correction_coefficients(grid, s_p, a, b, h.s_wall)
+    alpha = fluid_fraction(grid, cov, h.s_wall, s_p)
+    source = (alpha - h.alpha) / dt if ddt_voidfraction else None
+    u2, impulse = u, 0.0
+    for _ in range(iterations):
+        # materialised: otherwise XLA fuses the correction into its consumers (the
+        # divergence reads every face twice, the gradient update once more) and
+        # recomputes it there; 164-169 against 177-189 ms per d/8 step, side by side
+        u_c = jax.lax.optimization_barrier(ib.correct_velocity(u2, grid, coeffs))
+        impulse = impulse + rho * grid.cell_volume * jnp.stack([jnp.sum(u_c[c] - u2[c]) for c in range(3)])
+        u2, phi = project(u_c, grid, solve, dt, source)
+        p = p + phi
+    return h.set(u=u2, p=p, alpha=alpha, force=f, torque=t, impulse=impulse, cfl=max_cfl(u2, grid, dt))
+
+
+def max_cfl(u, grid: Grid, dt):
+    """max over components of |u_c| dt / dx."""
+    return max_abs(*u) * dt / grid.dx
+
+
+
+
+def buoyancy(radius: float, rho_f, gravity, dtype):
+    """Archimedes' force -rho_f V_p g on each sphere [N], (3,)."""
+    vol = (4.0 / 3.0) * 3.141592653589793 * radius**3
+    return (-rho_f * vol * gravity).astype(dtype)
+
+
+__all__ = ["Hydro", "buoyancy", "fluid_fraction", "ib_fluid_step", "max_cfl"]

@@ -1,0 +1,79 @@
+"""The model protocol: what drivers (runner.py) and writers depend on.
+
+A model is a frozen object of static geometry, equal and hashed by its scene,
+whose methods are pure functions of (state, params) except the host-side
+sizing ones. Implemented by :class:`~vigs_jax.dem.model.DEMModel` (dry) and
+:class:`~vigs_jax.models.coupled.CoupledModel` (DEM + resolved fluid); a new
+model (an unresolved CFD-DEM tier, another fluid scheme) implements the same
+methods and every driver, writer and analysis works with it unchanged.
+"""
+from __future__ import annotations
+
+from typing import Any, Protocol, runtime_checkable
+
+
+@runtime_checkable
+class Model(Protocol):
+    """Methods every model provides (shapes for N free spheres, batch axis B where batched).
+
+    State:
+      ``scene``: the static :class:`~vigs_jax.config.Scene`.
+      ``init_state(pos (N, 3) [m], params, vel=None, omega=None) -> state`` (host call).
+      ``particles(state) -> dem.state.State``: the particle part (pos, vel, ...).
+      ``with_particles(state, particle_state) -> state``.
+      ``dry_model``: the model a new bed settles with; ``from_dry(state, params)``
+        turns its settled state into this model's starting state.
+    Stepping (pure; jit/vmap; ``step`` also grad):
+      ``step(state, params) -> state``: one DEM step (and whatever it couples).
+      ``advance(state, params, k) -> state``: ``k`` steps, the driver's inner loop.
+      ``advance_batched(state, params, k)``: the same for a batch (leading axis B).
+      ``evaluate(state, params) -> state``: forces at the current positions.
+    Outputs (pure; names and units in the output schema):
+      ``snapshot(state, params) -> {name: array}`` per particle snapshot,
+      ``series(state, params) -> {name: scalar or (5,)}`` per series point,
+      ``fields(state, params) -> {name: grid array}`` (empty for a dry model),
+      ``reset_counts(state) -> state``, ``error(state) -> () int32`` (errors.Error bits),
+      ``kinetic_energy``, ``rotational_energy``, ``potential_energy`` [J].
+    Host-side sizing (read array values; never traced):
+      ``capacities``, ``occupancy``, ``resize``, ``reallocate(state, params, which)``,
+      ``reallocate_batch``, ``fit``, ``stack(states)``, ``canonical(state)``.
+    """
+
+    scene: Any
+
+    def init_state(self, pos, params, vel=None, omega=None): ...
+
+    def particles(self, state): ...
+
+    def with_particles(self, state, particle_state): ...
+
+    def step(self, state, params): ...
+
+    def advance(self, state, params, k: int): ...
+
+    def advance_batched(self, state, params, k: int): ...
+
+    def evaluate(self, state, params): ...
+
+    def snapshot(self, state, params) -> dict: ...
+
+    def series(self, state, params) -> dict: ...
+
+    def fields(self, state, params) -> dict: ...
+
+    def reset_counts(self, state): ...
+
+    def error(self, state): ...
+
+    def reallocate(self, state, params, which: int): ...
+
+    def reallocate_batch(self, state, params, which: int): ...
+
+    def fit(self, state, params): ...
+
+    def stack(self, states): ...
+
+
+def is_immersed(model) -> bool:
+    """Whether the model carries a fluid (its scene has a fluid section)."""
+    return model.scene.fluid is not None
