@@ -1,0 +1,122 @@
+"""Physics cross-checks of a typed config: each refusal names the key, the value and the limit.
+
+They run on the host, before any compile: the paper's dt <= t_c/10 rule, the wall
+layer's room against the amplitude, random insertion's fill limit, and for an
+immersed scene the fluid grid's fit and the explicit viscous and advective limits.
+"""
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+
+from .schema import Sections
+from .typed import parse
+from .typed import require as _require
+
+
+def _sections(cfg) -> Sections:
+    """A :class:`Sections` from Sections, a Config or a (merged) mapping such as ``cfg.raw``."""
+    if isinstance(cfg, Sections):
+        return cfg
+    if isinstance(cfg, Mapping):
+        return parse(Sections, cfg)
+    return cfg.sections
+
+
+def hertz_collision_time(m_eff: float, r_eff: float, y_eff: float, v: float) -> float:
+    """Exact Hertz collision time t_c = 2.868 (m*^2 / (R* Y*^2 v))^(1/5) [s]."""
+    return 2.868 * (m_eff**2 / (r_eff * y_eff**2 * v)) ** 0.2
+
+
+def collision_time_limit(cfg) -> tuple[float, float]:
+    """(t_c [s], v [m/s]) for the paper's dt rule: the shorter of the particle-particle and
+    particle-wall Hertz collision times at the wall's velocity amplitude 2 pi f a.
+
+    ``cfg``: a Config, its :class:`Sections`, or a config mapping (``cfg.raw``)."""
+    s = _sections(cfg)
+    m, d = s.material, s.scene.particles.diameter
+    mass = m.density * math.pi * d**3 / 6.0
+    y_eff = m.youngs_modulus / (2.0 * (1.0 - m.poisson_ratio ** 2))
+    v = 2.0 * math.pi * s.vibration.frequency * s.vibration.amplitude
+    v = max(v, math.sqrt(2.0 * 9.81 * d))  # a resting bed still sees drop impacts
+    t_pp = hertz_collision_time(mass / 2, d / 4, y_eff, v)
+    t_pw = hertz_collision_time(mass, d / 2, y_eff, v)
+    return min(t_pp, t_pw), v
+
+
+def fluid_cell_size(cfg) -> float:
+    """The fluid cell dx = d / cells_per_diameter [m]."""
+    s = _sections(cfg)
+    return s.scene.particles.diameter / s.fluid.cells_per_diameter
+
+
+def validate(s: Sections) -> None:
+    """Reject non-physical values with the key, the value and the limit."""
+    sc, m, vib, t, o, ini = s.scene, s.material, s.vibration, s.time, s.output, s.initial
+    p, c, w, nb = sc.particles, sc.container, sc.wall, sc.neighbor
+    d = p.diameter
+    _require(p.count >= 1, "scene.particles.count", p.count, ">= 1")
+    _require(d > 0, "scene.particles.diameter", d, "> 0")
+    _require(c.radius > d, "scene.container.radius", c.radius, f"> diameter ({d})")
+    _require(c.height > 2 * d, "scene.container.height", c.height, f"> 2 diameters ({2 * d})")
+    _require(nb.skin > 0, "scene.neighbor.skin", nb.skin, "> 0")
+    _require(nb.skin <= d, "scene.neighbor.skin", nb.skin, f"<= diameter ({d})")
+    _require(nb.capacity_multiplier >= 1.0, "scene.neighbor.capacity_multiplier", nb.capacity_multiplier, ">= 1")
+    _require(0 < sc.max_overlap <= 0.5, "scene.max_overlap", sc.max_overlap, "in (0, 0.5] (fraction of d)")
+    _require(m.density > 0, "material.density", m.density, "> 0")
+    _require(m.youngs_modulus > 0, "material.youngs_modulus", m.youngs_modulus, "> 0")
+    _require(0 <= m.poisson_ratio < 0.5, "material.poisson_ratio", m.poisson_ratio, "in [0, 0.5)")
+    _require(0 < m.restitution <= 1, "material.restitution", m.restitution, "in (0, 1]")
+    _require(m.friction >= 0, "material.friction", m.friction, ">= 0")
+    _require(m.rolling_friction >= 0, "material.rolling_friction", m.rolling_friction, ">= 0")
+    _require(vib.amplitude >= 0, "vibration.amplitude", vib.amplitude, ">= 0")
+    _require(vib.frequency >= 0, "vibration.frequency", vib.frequency, ">= 0")
+    _require(vib.ramp_cycles >= 0, "vibration.ramp_cycles", vib.ramp_cycles, ">= 0")
+    if w.enabled:
+        lo = vib.amplitude + d / 2
+        _require(w.height >= lo, "scene.wall.height", w.height,
+                 f">= amplitude + d/2 = {lo:g} (the layer must not pass through the bottom lid)")
+        hi = c.height - vib.amplitude - 1.5 * d
+        _require(w.height <= hi, "scene.wall.height", w.height, f"<= {hi:g} (room for the bed above it)")
+    _require(t.dt > 0, "time.dt", t.dt, "> 0")
+    _require(t.duration >= 0, "time.duration", t.duration, ">= 0")
+    tc, v = collision_time_limit(s)
+    _require(t.dt <= tc / 10, "time.dt", t.dt,
+             f"<= t_c/10 = {tc / 10:.4g} s (Hertz collision time t_c = {tc:.4g} s at impact speed {v:.3g} m/s)")
+    _require(o.snapshot_rate > 0, "output.snapshot_rate", o.snapshot_rate, "> 0")
+    _require(o.series_interval > 0, "output.series_interval", o.series_interval, "> 0")
+    _require(o.chunk_snapshots >= 1, "output.chunk_snapshots", o.chunk_snapshots, ">= 1")
+    _require(0 < ini.fill_fraction <= 0.35, "initial.fill_fraction", ini.fill_fraction,
+             "in (0, 0.35] (random sequential insertion jams near 0.38)")
+    _require(ini.settle_ke > 0, "initial.settle_ke", ini.settle_ke, "> 0")
+    _require(ini.settle_max_time >= 0, "initial.settle_max_time", ini.settle_max_time, ">= 0")
+    # gravity's finiteness is the type check's (typed.coerce refuses inf / nan leaves)
+    if s.fluid.enabled:
+        validate_fluid(s)
+
+
+def validate_fluid(s: Sections) -> None:
+    """Fluid limits: grid fits the container, explicit viscous and advective stability."""
+    fl, c = s.fluid, s.scene.container
+    _require(fl.density > 0, "fluid.density", fl.density, "> 0")
+    _require(fl.viscosity > 0, "fluid.viscosity", fl.viscosity, "> 0 (kinematic, m^2/s)")
+    _require(fl.cells_per_diameter >= 2, "fluid.cells_per_diameter", fl.cells_per_diameter, ">= 2")
+    _require(fl.coupling_interval >= 1, "fluid.coupling_interval", fl.coupling_interval, ">= 1")
+    _require(1 <= fl.ib_iterations <= 8, "fluid.ib_iterations", fl.ib_iterations, "in [1, 8]")
+    _require(0 < fl.max_cfl <= 5.0, "fluid.max_cfl", fl.max_cfl,
+             "in (0, 5] (the advecting velocity is capped at CFL 0.5, fluid/navier_stokes.py)")
+    _require(fl.field_rate >= 0, "fluid.field_rate", fl.field_rate, ">= 0")
+    dx = fluid_cell_size(s)
+    ny = c.height / dx
+    _require(abs(ny - round(ny)) < 1e-6 * ny, "scene.container.height", c.height,
+             f"a multiple of the fluid cell d/cells_per_diameter = {dx:g} m (the lids are cell faces)")
+    dt_f = s.time.dt * fl.coupling_interval
+    visc = fl.viscosity * dt_f / dx**2
+    _require(visc <= 1.0 / 6.0, "fluid.coupling_interval", fl.coupling_interval,
+             f"such that nu dt_f / dx^2 <= 1/6 (explicit viscous limit; now {visc:.3g} at dt_f = {dt_f:g} s, "
+             f"dx = {dx:g} m)")
+    v = 2.0 * math.pi * s.vibration.frequency * s.vibration.amplitude
+    cfl = v * dt_f / dx
+    _require(cfl <= 0.5, "fluid.coupling_interval", fl.coupling_interval,
+             f"such that the layer's CFL 2 pi f a dt_f / dx <= 0.5 (the explicit TVD bound; now {cfl:.3g}: "
+             f"lower it or time.dt, or coarsen the grid)")

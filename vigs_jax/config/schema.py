@@ -1,0 +1,172 @@
+"""The config file's sections, one frozen dataclass per YAML mapping (SI units).
+
+The defaults are the paper's Table I, dry (VDGS). Every key a user may set is a
+field here; anything else is refused as unknown (:func:`.typed.parse`).
+:class:`Sections` is the whole file; :class:`~vigs_jax.config.Config` holds it
+next to the Scene / Params / RunOptions projections.
+"""
+from __future__ import annotations
+
+import dataclasses
+from typing import Literal
+
+_section = dataclasses.dataclass(frozen=True)
+
+
+def _sub(cls):
+    return dataclasses.field(default_factory=cls)
+
+
+@_section
+class Particles:
+    """``scene.particles``: count N [-] and diameter d [m] of the monodisperse spheres."""
+
+    count: int = 800
+    diameter: float = 0.01
+
+
+@_section
+class Container:
+    """``scene.container``: cylinder radius R and height H [m] (axis along Y, bottom lid at y = 0)."""
+
+    radius: float = 0.075
+    height: float = 0.2
+
+
+@_section
+class Wall:
+    """``scene.wall``: whether the vibrating layer of spheres exists, and its mean centre height [m]."""
+
+    enabled: bool = True
+    height: float = 0.02
+
+
+@_section
+class Neighbor:
+    """``scene.neighbor``: list skin [m] and capacity slack over the occupancy at allocation [-]."""
+
+    skin: float = 0.003
+    capacity_multiplier: float = 1.3
+
+
+@_section
+class SceneSection:
+    """``scene``: geometry and contact model (fixes shapes and the code path).
+
+    rolling_model: 'none', 'cdt' or 'epsd2'; limit_force: clip attractive normal
+    force (LIGGGHTS limitForce); tangential_damping: gamma_t while sticking;
+    count_split_height [m]: splits collision counts into low / high (paper Fig. 8);
+    max_overlap: overlap guard as a fraction of d.
+    """
+
+    particles: Particles = _sub(Particles)
+    container: Container = _sub(Container)
+    wall: Wall = _sub(Wall)
+    neighbor: Neighbor = _sub(Neighbor)
+    rolling_model: Literal["none", "cdt", "epsd2"] = "cdt"
+    limit_force: bool = False
+    tangential_damping: bool = True
+    count_split_height: float = 0.05
+    max_overlap: float = 0.3
+
+
+@_section
+class Material:
+    """``material``: one material for spheres and walls.
+
+    density [kg/m^3], youngs_modulus [Pa], poisson_ratio, restitution, friction,
+    rolling_friction [-].
+    """
+
+    density: float = 2500.0
+    youngs_modulus: float = 5.0e7
+    poisson_ratio: float = 0.45
+    restitution: float = 0.95
+    friction: float = 0.5
+    rolling_friction: float = 0.03
+
+
+@_section
+class Vibration:
+    """``vibration``: wall motion y = y0 + a sin(2 pi f t); amplitude a [m], frequency f [Hz],
+    ramp_cycles: the amplitude rises smoothly over this many cycles (0 = full at once)."""
+
+    amplitude: float = 0.01
+    frequency: float = 50.0
+    ramp_cycles: float = 0.0
+
+
+@_section
+class Time:
+    """``time``: DEM step dt [s] and simulated vibration time duration [s]."""
+
+    dt: float = 1.0e-5
+    duration: float = 3.0
+
+
+@_section
+class Output:
+    """``output``: particle snapshots per second [Hz], E_TK / collision series interval [s],
+    snapshots per compiled chunk (host I/O granularity)."""
+
+    snapshot_rate: float = 400.0
+    series_interval: float = 1.0e-4
+    chunk_snapshots: int = 20
+
+
+@_section
+class Initial:
+    """``initial``: seeded random insertion at fill_fraction, settling until E_TK / N <
+    settle_ke [J] or settle_max_time [s]; packing: optional saved packing to reuse (path)."""
+
+    seed: int = 0
+    fill_fraction: float = 0.25
+    settle_ke: float = 1.0e-8
+    settle_max_time: float = 1.5
+    packing: str | None = None
+
+
+@_section
+class Fluid:
+    """``fluid``: the resolved liquid of an immersed scene (``enabled: false``: dry).
+
+    density rho_f [kg/m^3] (Table I: water); viscosity: kinematic nu [m^2/s];
+    cells_per_diameter: d / dx (Table I: 8); coupling_interval: DEM steps per fluid
+    step (Table I: 15); ddt_voidfraction: d(alpha)/dt in the second projection
+    (CFDEM useDDTvoidfraction, opt-in there too; see coupling.py); ib_iterations:
+    correction + projection passes (1 = cfdemSolverIB); max_cfl: the run stops when
+    max|u| dt_f / dx exceeds it; field_rate: fluid-field snapshots per second [Hz]
+    (0 = none).
+    """
+
+    enabled: bool = False
+    density: float = 1000.0
+    viscosity: float = 1.0e-6
+    cells_per_diameter: int = 8
+    coupling_interval: int = 15
+    ddt_voidfraction: bool = False
+    ib_iterations: int = 1
+    max_cfl: float = 1.0
+    field_rate: float = 0.0
+
+
+@_section
+class Sections:
+    """A whole config file. gravity [m/s^2]: magnitude along -Y, or a 3-vector;
+    precision: the float type of every array."""
+
+    scene: SceneSection = _sub(SceneSection)
+    material: Material = _sub(Material)
+    vibration: Vibration = _sub(Vibration)
+    gravity: float | tuple[float, float, float] = 9.81
+    time: Time = _sub(Time)
+    output: Output = _sub(Output)
+    initial: Initial = _sub(Initial)
+    fluid: Fluid = _sub(Fluid)
+    precision: Literal["float32", "float64"] = "float32"
+
+    @property
+    def gravity_vector(self) -> tuple:
+        """Gravity as a 3-vector [m/s^2] (a magnitude points along -Y)."""
+        g = self.gravity
+        return (0.0, -g, 0.0) if isinstance(g, float) else tuple(g)
