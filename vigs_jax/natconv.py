@@ -15,137 +15,30 @@ by the vertex rule) on a box grid with no-slip lids. The velocity field on the
 Z = 0 plane is then analysed with the particles' functions
 (:mod:`vigs_jax.analysis.convection`): convection centres and A (Eq. 20).
 
-Config (YAML; every key optional, defaults are Table II, Ra = 2.9e4)::
-
-    container: {radius, height}                    m
-    fluid: {density, viscosity, expansion, diffusivity}   kg/m^3, Pa s, 1/K, m^2/s
-    temperature: {bottom, top, side}               K
-    gravity                                        m/s^2
-    length_scale                                   m, L of Ra = g beta dT L^3 / (nu kappa)
-    grid: {dx}                                     m
-    solver: {ib_passes, cfl, safety}
-    steady: {tolerance, max_time, check_steps}     -, s, steps
-    analysis: {diameter}                           m, unit of the reported centre positions (d_p)
-    precision: float32 | float64
+Config: :mod:`vigs_jax.config.natconv` (typed sections, defaults Table II, Ra = 2.9e4).
 """
 from __future__ import annotations
 
 import datetime
 import math
 import time
-from pathlib import Path
-from typing import Any
 
 import numpy as np
 import yaml
 
-from .config import CONFIG_DIR, ConfigError, _merge, _require
+from .config import parse_yaml, to_dict
+from .config.natconv import FORMAT, NatConvConfig, from_dict, load, numbers
 
-NC_DEFAULTS: dict[str, Any] = {
-    "name": "natconv",
-    "container": {"radius": 0.075, "height": 0.2},
-    "fluid": {"density": 995.3, "viscosity": 5.0, "expansion": 3.1e-4, "diffusivity": 1.43e-7},
-    "temperature": {"bottom": 305.15, "top": 303.15, "side": 303.15},
-    "gravity": 9.81,
-    "length_scale": 0.15,
-    "grid": {"dx": 0.005},
-    "solver": {"ib_passes": 2, "cfl": 0.4, "safety": 0.9},
-    "steady": {"tolerance": 1.0e-4, "max_time": 5.0e6, "check_steps": 500},
-    "analysis": {"diameter": 0.01},    # m: the beds' d_p, the unit of the reported centre positions
-    "precision": "float64",
-}
-_INT = {"ib_passes", "check_steps"}
-FORMAT = "vigs_jax-natconv"
+__all__ = ["FORMAT", "NatConvConfig", "build", "convection", "from_dict", "load", "numbers", "plane_fields",
+           "read", "run"]
 
 
-def _check_leaf(key: str, leaf: str, v: Any, default: Any) -> Any:
-    """One user value, typed (the ``check`` of :func:`config._merge`)."""
-    if leaf in _INT:
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or int(v) != v:
-            raise ConfigError(f"'{key}' must be an integer, got {v!r}")
-        return int(v)
-    if leaf in ("name", "precision"):
-        if not isinstance(v, str):
-            raise ConfigError(f"'{key}' must be a string, got {v!r}")
-        return v
-    if isinstance(v, str):      # PyYAML reads 5.0e6 (no exponent sign) as a string
-        try:
-            v = float(v)
-        except ValueError:
-            pass
-    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-        raise ConfigError(f"'{key}' must be a finite number, got {v!r}")
-    return float(v)
+def _typed(cfg) -> NatConvConfig:
+    # a plain mapping (an old caller's dict) is validated into the typed config
+    return cfg if isinstance(cfg, NatConvConfig) else from_dict(cfg)
 
 
-def from_dict(user: dict | None = None) -> dict:
-    """The validated config (defaults filled in); ConfigError names key, value and limit."""
-    raw = _merge(NC_DEFAULTS, user or {}, check=_check_leaf)
-    c, f, t, g, s = raw["container"], raw["fluid"], raw["temperature"], raw["grid"], raw["steady"]
-    for key, v in (("container.radius", c["radius"]), ("container.height", c["height"]),
-                   ("fluid.density", f["density"]), ("fluid.viscosity", f["viscosity"]),
-                   ("fluid.expansion", f["expansion"]), ("fluid.diffusivity", f["diffusivity"]),
-                   ("gravity", raw["gravity"]), ("length_scale", raw["length_scale"]), ("grid.dx", g["dx"]),
-                   ("analysis.diameter", raw["analysis"]["diameter"]), ("steady.tolerance", s["tolerance"]), ("steady.max_time", s["max_time"])):
-        _require(v > 0, key, v, "> 0")
-    for key in ("bottom", "top", "side"):
-        _require(t[key] > 0, f"temperature.{key}", t[key], "> 0 K (absolute temperature)")
-    _require(t["bottom"] != t["top"] or t["bottom"] != t["side"], "temperature.bottom", t["bottom"],
-             "different from the top or side temperature (no driving otherwise)")
-    _require(raw["precision"] in ("float32", "float64"), "precision", raw["precision"], "float32 or float64")
-    cells_r = c["radius"] / g["dx"]
-    _require(cells_r >= 4, "grid.dx", g["dx"], f"<= container.radius / 4 = {c['radius'] / 4:g} m")
-    n_y = c["height"] / g["dx"]
-    _require(abs(n_y - round(n_y)) < 1e-6 * n_y, "grid.dx", g["dx"],
-             f"a whole fraction of container.height = {c['height']:g} m (height / dx = {n_y:g})")
-    cells = (2 * math.ceil(c["radius"] / g["dx"]) + 1) ** 2 * round(n_y)
-    _require(cells <= 2.0e7, "grid.dx", g["dx"], f"large enough for <= 2e7 cells (this dx gives {cells:.3g})")
-    _require(1 <= raw["solver"]["ib_passes"] <= 10, "solver.ib_passes", raw["solver"]["ib_passes"], "in 1..10")
-    _require(0 < raw["solver"]["cfl"] <= 0.5, "solver.cfl", raw["solver"]["cfl"], "in (0, 0.5] (TVD bound)")
-    _require(0 < raw["solver"]["safety"] <= 1, "solver.safety", raw["solver"]["safety"], "in (0, 1]")
-    _require(s["check_steps"] >= 1, "steady.check_steps", s["check_steps"], ">= 1")
-    # r_T is measured from one step's change: its round-off floor is ~ eps |theta| / dt
-    # in units dT kappa / H^2, i.e. (6 / safety) eps (H / dx)^2 (1.1e-3 in float32 at
-    # dx = 5 mm, measured 7.4e-4; 2e-12 in float64)
-    eps = float(np.finfo(raw["precision"]).eps)
-    floor = 6.0 / raw["solver"]["safety"] * eps * n_y**2
-    _require(s["tolerance"] >= 3 * floor, "steady.tolerance", s["tolerance"],
-             f">= {3 * floor:.2g}, three times the {raw['precision']} round-off floor of the residual at "
-             f"this grid (use precision float64 or a larger tolerance)")
-    return raw
-
-
-def load(path, overrides: dict | None = None) -> dict:
-    """Read a natural-convection YAML (a path, or a bundled name such as 'natconv_ra2.9e4')."""
-    from .config import deep_update
-
-    p = Path(path)
-    if not p.exists() and (CONFIG_DIR / f"{path}.yaml").exists():
-        p = CONFIG_DIR / f"{path}.yaml"
-    if not p.exists():
-        raise ConfigError(f"config file '{path}' not found")
-    try:
-        user = yaml.safe_load(p.read_text()) or {}
-    except yaml.YAMLError as e:
-        raise ConfigError(f"{p}: invalid YAML: {e}") from None
-    if not isinstance(user, dict):
-        raise ConfigError(f"{p}: the top level must be a mapping")
-    return from_dict(deep_update(user, overrides or {}))
-
-
-def numbers(cfg: dict) -> dict:
-    """Ra, Pr, dT, the thermal time H^2 / kappa and the Stokes velocity scale."""
-    f, t = cfg["fluid"], cfg["temperature"]
-    nu = f["viscosity"] / f["density"]
-    dT = max(t.values()) - min(t.values())
-    L = cfg["length_scale"]
-    ra = cfg["gravity"] * f["expansion"] * dT * L**3 / (nu * f["diffusivity"])
-    return {"Ra": ra, "Pr": nu / f["diffusivity"], "dT": dT, "nu": nu,
-            "thermal_time_s": cfg["container"]["height"] ** 2 / f["diffusivity"],
-            "u_scale": cfg["gravity"] * f["expansion"] * dT * L**2 / nu}
-
-
-def build(cfg: dict):
+def build(cfg: NatConvConfig):
     """(grid, Thermal, solid fraction (grid.shape), initial Flow, Coefficients) of a config.
 
     The Flow's temperature is theta = T - temperature.top [K] (files store T).
@@ -156,27 +49,28 @@ def build(cfg: dict):
     from .fluid.grid import Grid
     from .fluid.ib import cylinder_wall_fraction
 
-    dtype = np.dtype(cfg["precision"])
-    R, H, dx = cfg["container"]["radius"], cfg["container"]["height"], cfg["grid"]["dx"]
+    cfg = _typed(cfg)
+    dtype = np.dtype(cfg.precision)
+    R, H, dx = cfg.container.radius, cfg.container.height, cfg.grid.dx
     nr = math.ceil(R / dx)
     n = 2 * nr + 1                           # odd: a column of cell centres on the axis (the Z = 0 plane)
     ny = round(H / dx)
     grid = Grid((n, ny, n), dx, origin=(-n * dx / 2, 0.0, -n * dx / 2))
-    t = cfg["temperature"]
+    t = cfg.temperature
     # the solver carries theta = T - T_top: at ~303 K float32 would resolve only ~2e-5 K,
     # a residual floor r_T ~ 0.1 (the steady tolerance is 1e-4); theta keeps ~1e-7 K
-    t0 = t["top"]
-    th = bq.Thermal(walls=((t["side"] - t0, t["side"] - t0), (t["bottom"] - t0, 0.0), (t["side"] - t0, t["side"] - t0)),
-                    solid_temperature=t["side"] - t0, inertia=False, passes=cfg["solver"]["ib_passes"])
+    t0 = t.top
+    th = bq.Thermal(walls=((t.side - t0, t.side - t0), (t.bottom - t0, 0.0), (t.side - t0, t.side - t0)),
+                    solid_temperature=t.side - t0, inertia=False, passes=cfg.solver.ib_passes)
     solid = cylinder_wall_fraction(grid, R, axis=1).astype(dtype)
     nums = numbers(cfg)
-    f = cfg["fluid"]
-    co = bq.Coefficients(nu=jnp.asarray(nums["nu"], dtype), kappa=jnp.asarray(f["diffusivity"], dtype),
-                         beta=jnp.asarray(f["expansion"], dtype),
-                         g=jnp.asarray([0.0, -cfg["gravity"], 0.0], dtype), t_ref=jnp.asarray(0.0, dtype),
-                         gamma=jnp.asarray(f["diffusivity"] / nums["nu"], dtype))
+    f = cfg.fluid
+    co = bq.Coefficients(nu=jnp.asarray(nums["nu"], dtype), kappa=jnp.asarray(f.diffusivity, dtype),
+                         beta=jnp.asarray(f.expansion, dtype),
+                         g=jnp.asarray([0.0, -cfg.gravity, 0.0], dtype), t_ref=jnp.asarray(0.0, dtype),
+                         gamma=jnp.asarray(f.diffusivity / nums["nu"], dtype))
     # start from rest at the side/top temperature, with the bottom lid switched on
-    T0 = np.full(grid.shape, t["side"] - t0, dtype)
+    T0 = np.full(grid.shape, t.side - t0, dtype)
     z = jnp.zeros(grid.shape, dtype)
     flow = bq.Flow(u=(z, z, z), p=z, T=jnp.asarray(T0))
     return grid, th, solid, flow, co
@@ -198,7 +92,7 @@ def wall_heat_flux(T, grid, th, solid, kappa_rho_cp: float = 1.0) -> dict:
     return {"bottom": q_bot, "top": q_top}
 
 
-def run(cfg: dict, out=None, progress: bool = True) -> dict:
+def run(cfg: NatConvConfig, out=None, progress: bool = True) -> dict:
     """Integrate to the steady state; returns the summary (and writes ``out`` if given).
 
     The HDF5 file holds /history (time, residuals, heat flux, max speed) appended per
@@ -212,28 +106,29 @@ def run(cfg: dict, out=None, progress: bool = True) -> dict:
     from .fluid.grid import max_abs, to_centers
     from .fluid.pressure import poisson_solver
 
+    cfg = _typed(cfg)
     grid, th, solid, flow, co = build(cfg)
     nums = numbers(cfg)
-    dtype = str(np.dtype(cfg["precision"]))
+    dtype = str(np.dtype(cfg.precision))
     solve = poisson_solver(grid, dtype)
     sf = bq.face_fractions(grid, solid)
     step = bq.make_step(grid, th, solve, solid=jax.numpy.asarray(solid), solid_faces=sf)
-    s = cfg["steady"]
-    kappa = cfg["fluid"]["diffusivity"]
-    dt0 = float(bq.stable_dt(grid, kappa, kappa, 0.0, safety=cfg["solver"]["safety"]))
-    k = s["check_steps"]
-    r_t_scale = cfg["container"]["height"] ** 2 / (kappa * nums["dT"])
-    r_u_scale = 1.0 / (float(co.gamma) * cfg["gravity"] * cfg["fluid"]["expansion"] * nums["dT"])
+    s = cfg.steady
+    kappa = cfg.fluid.diffusivity
+    dt0 = float(bq.stable_dt(grid, kappa, kappa, 0.0, safety=cfg.solver.safety))
+    k = s.check_steps
+    r_t_scale = cfg.container.height ** 2 / (kappa * nums["dT"])
+    r_u_scale = 1.0 / (float(co.gamma) * cfg.gravity * cfg.fluid.expansion * nums["dT"])
 
     jnp = jax.numpy
-    cfl = cfg["solver"]["cfl"]
+    cfl = cfg.solver.cfl
 
     def speed(f):
         return max_abs(*f.u)
 
     def dt_of(f):
         # advection + diffusion bound from the current speed, every step
-        return bq.stable_dt(grid, kappa, kappa, speed(f), cfl=cfl, safety=cfg["solver"]["safety"])
+        return bq.stable_dt(grid, kappa, kappa, speed(f), cfl=cfl, safety=cfg.solver.safety)
 
     @jax.jit
     def advance(f):
@@ -254,7 +149,7 @@ def run(cfg: dict, out=None, progress: bool = True) -> dict:
     status = "max_time reached"
     umax = 0.0
     try:
-        while t < s["max_time"]:
+        while t < s.max_time:
             flow, tk, dt, r_t, r_u, um, ok = advance(flow)
             if not bool(ok):
                 status = f"diverged at t = {t:.4g} s (non-finite temperature)"
@@ -272,7 +167,7 @@ def run(cfg: dict, out=None, progress: bool = True) -> dict:
                       f"r_u = {row[2]:.2e}, |u|max = {umax:.3e} m/s, Q_bottom = {q['bottom']:.4g} K m, "
                       f"Q_top = {q['top']:.4g} K m",
                       flush=True)
-            if row[1] < s["tolerance"] and row[2] < s["tolerance"]:
+            if row[1] < s.tolerance and row[2] < s.tolerance:
                 status = "steady"
                 break
     except KeyboardInterrupt:
@@ -333,10 +228,10 @@ class _Writer:
 
         from .io import _appendable
 
-        self.t_top = cfg["temperature"]["top"]
+        self.t_top = cfg.temperature.top
         self.f = h5py.File(str(path), "w")
         self.f.attrs.update(format=FORMAT, created=datetime.datetime.now().isoformat(timespec="seconds"),
-                            config=yaml.safe_dump(cfg, sort_keys=False), status="running")
+                            config=yaml.safe_dump(to_dict(cfg), sort_keys=False), status="running")
         g = self.f.create_group("grid")
         g.attrs.update(shape=grid.shape, dx=grid.dx, origin=grid.origin)
         for k, v in nums.items():
@@ -381,15 +276,13 @@ def read(path) -> dict:
     with h5py.File(str(path), "r") as f:
         if f.attrs.get("format") != FORMAT:
             raise ValueError(f"{path}: not a natural-convection file (format {f.attrs.get('format')!r})")
-        cfg = yaml.safe_load(f.attrs["config"])
+        cfg = from_dict(parse_yaml(f.attrs["config"], f"{path}: stored config"))
         g = f["grid"].attrs
         grid = Grid(tuple(int(x) for x in g["shape"]), float(g["dx"]), origin=tuple(float(x) for x in g["origin"]))
         res = {k: (v.item() if hasattr(v, "item") else v) for k, v in f.attrs.items() if k != "config"}
         res.update(cfg=cfg, grid=grid, velocity_centres=f["fields/velocity"][()],
                    temperature=f["fields/temperature"][()],
                    history={k: f["history"][k][()] for k in f["history"]})
-    res["solid"] = cylinder_wall_fraction(grid, cfg["container"]["radius"], axis=1)
+    res["solid"] = cylinder_wall_fraction(grid, cfg.container.radius, axis=1)
     return res
 
-
-__all__ = ["convection", "from_dict", "load", "numbers", "plane_fields", "read", "run"]

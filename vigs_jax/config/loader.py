@@ -59,7 +59,8 @@ def parse_yaml(text: str, source: str = "<text>") -> dict:
 def resolve(path: str | Path, what: str = "config file") -> Path:
     """A path, or a bundled name (e.g. 'demo') looked up in the configs folder."""
     p = Path(path)
-    if not p.exists() and not p.suffix and (CONFIG_DIR / f"{path}.yaml").exists():
+    # no suffix test: bundled names such as natconv_ra2.9e4 have a dot
+    if not p.exists() and (CONFIG_DIR / f"{path}.yaml").exists():
         p = CONFIG_DIR / f"{path}.yaml"
     if not p.exists():
         raise ConfigError(f"{what} not found: {path}")
