@@ -35,10 +35,8 @@ def cmd_run(args) -> int:
     from ._platform import set_precision
 
     if args.restart:
-        import yaml
-
         from . import config, io
-        cfg = config.from_dict(yaml.safe_load(io.read_config_yaml(args.restart)))
+        cfg = config.from_yaml_text(io.read_config_yaml(args.restart), f"{args.restart}: stored config")
         set_precision(cfg.scene.dtype)
         from .run import restart
         res = restart(args.restart, duration=args.duration, progress=not args.quiet)
@@ -108,13 +106,13 @@ def cmd_validate(args) -> int:
     from .config import collision_time_limit
 
     cfg = _load(args)
-    tc, v = collision_time_limit(cfg.raw)
+    tc, v = collision_time_limit(cfg)
     print(f"{args.config}: ok — {cfg.scene.n_particles} spheres, dt = {float(cfg.params.dt):g} s = t_c/{tc / float(cfg.params.dt):.1f} "
           f"(t_c = {tc:.3g} s at {v:.3g} m/s)")
     fl = cfg.scene.fluid
     if fl is not None:
         dt_f = float(cfg.params.dt) * fl.coupling_interval
-        print(f"  immersed: grid {'x'.join(map(str, fl.shape))} cells of {fl.dx:g} m (d/{cfg.raw['fluid']['cells_per_diameter']}), "
+        print(f"  immersed: grid {'x'.join(map(str, fl.shape))} cells of {fl.dx:g} m (d/{cfg.fluid.cells_per_diameter}), "
               f"dt_f = {dt_f:g} s ({fl.coupling_interval} DEM steps), {fl.ib_iterations} IB pass(es), "
               f"CFL guard {fl.max_cfl:g}")
     return 0
@@ -197,14 +195,14 @@ def cmd_natconv(args) -> int:
         over["grid"] = {"dx": args.dx}
     cfg = natconv.load(args.config, over)
     out = _out_path(args, args.config, ".h5")
-    set_precision(cfg["precision"])
+    set_precision(cfg.precision)
     nums = natconv.numbers(cfg)
     print(f"vigs: natural convection, Ra = {nums['Ra']:.3g}, Pr = {nums['Pr']:.3g} (Stokes flow), "
-          f"dx = {cfg['grid']['dx']:g} m -> {out}", file=sys.stderr)
+          f"dx = {cfg.grid.dx:g} m -> {out}", file=sys.stderr)
     res = natconv.run(cfg, out, progress=not args.quiet)
     print(f"vigs: {res['status']} after {res['time_s']:.4g} s ({res['steps']} steps, {res['wall_s']:.1f} s wall); "
           f"residuals r_T = {res['residual_T']:.2e}, r_u = {res['residual_u']:.2e}", file=sys.stderr)
-    d = cfg["analysis"]["diameter"]
+    d = cfg.analysis.diameter
     for side, c in natconv.convection(res).items():
         if c is not None:
             print(f"vigs: {side} roll centre H_y = {c['H_y'] / d:.2f} d above the heated lid, R_xz = "

@@ -57,10 +57,11 @@ def roll_summary(path, t_from: float = 0.0, above: float | None = None) -> dict:
     """Mean-flow rolls of an immersed run file: the stream-function extremum above
     ``above`` [m] (default 5 d above the layer's mean height) and its sense."""
     import h5py
-    import yaml
+
+    from ..config import from_yaml_text
 
     with h5py.File(path, "r") as f:
-        raw = yaml.safe_load(f.attrs["config"])
+        cfg = from_yaml_text(f.attrs["config"], f"{path}: stored config")
         tf = f["fields/time"][()]
         sel = np.flatnonzero(tf >= t_from - 1e-12)
         if sel.size == 0:
@@ -71,9 +72,10 @@ def roll_summary(path, t_from: float = 0.0, above: float | None = None) -> dict:
         vel, alpha = fields["velocity"], fields["alpha"]
         g = f["static/grid"]
         dx, origin = float(g.attrs["dx"]), np.asarray(g.attrs["origin"], float)
-    d = raw["scene"]["particles"]["diameter"]
-    radius = raw["scene"]["container"]["radius"]
-    base = raw["scene"]["wall"]["height"] if raw["scene"]["wall"]["enabled"] else 0.0
+    sc = cfg.scene_section
+    d = sc.particles.diameter
+    radius = sc.container.radius
+    base = sc.wall.height if sc.wall.enabled else 0.0
     above = base + 5 * d if above is None else above
     r, y, u_r, u_y = axisymmetric_mean(vel, alpha, dx, origin, radius)
     psi = stream_function(r, u_y, dx)

@@ -24,12 +24,13 @@ from . import convection, kinematics, series, voronoi, voronoi_rays, vwgi
 
 def _read(path):
     import h5py
-    import yaml
+
+    from ..config import from_yaml_text
 
     with h5py.File(path, "r") as f:
-        raw = yaml.safe_load(f.attrs["config"])
+        cfg = from_yaml_text(f.attrs["config"], f"{path}: stored config")
         out = {
-            "raw": raw,
+            "config": cfg,
             "mass": float(f["static/radius"].attrs["mass"]),
             "radius": float(f["static/radius"][()]),
             "wall_sites": f["static/wall_sites"][()],
@@ -84,13 +85,13 @@ def analyze_run(path, t_from: float | None = None, field_cycles: int = 40, voron
 
     tic = time.perf_counter()
     r = _read(path)
-    raw = r["raw"]
-    sc = raw["scene"]
-    d = sc["particles"]["diameter"]
-    R, height = sc["container"]["radius"], sc["container"]["height"]
-    a, fr = raw["vibration"]["amplitude"], raw["vibration"]["frequency"]
-    layer = bool(sc["wall"]["enabled"])
-    y_wall = sc["wall"]["height"] if layer else 0.0
+    cfg = r["config"]
+    sc = cfg.scene_section
+    d = sc.particles.diameter
+    R, height = sc.container.radius, sc.container.height
+    a, fr = cfg.vibration.amplitude, cfg.vibration.frequency
+    layer = sc.wall.enabled
+    y_wall = sc.wall.height if layer else 0.0
     norm = r["mass"] * a * a * fr * fr
     t = r["t"]
     t_end = float(t[-1])
@@ -259,7 +260,7 @@ def analyze_run(path, t_from: float | None = None, field_cycles: int = 40, voron
 
     # momentum transfer and diffusion (Eq. 21-24), points inside the bed above 5 d
     u_k, c_k = f_all[..., 0:3], f_all[..., names.index("C")]
-    rho_p = raw["material"]["density"]
+    rho_p = cfg.material.density
     above = bed & (mesh[:, 1] > y_min)
     pc, pd, pci, pdi = convection.momentum_transfer(u_k, c_k, rho_p, above)
     out.update(p_c=pc, p_d=pd, p_c_field=pci, p_d_field=pdi)

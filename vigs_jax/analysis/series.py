@@ -52,16 +52,17 @@ def summarize_run(path, t_from: float | None = None) -> dict:
     ``t_from``: start of the analysis window [s]; default the last second of the run.
     """
     import h5py
-    import yaml
+
+    from ..config import from_yaml_text
 
     with h5py.File(path, "r") as f:
-        raw = yaml.safe_load(f.attrs["config"])
+        cfg = from_yaml_text(f.attrs["config"], f"{path}: stored config")
         mass = float(f["static/radius"].attrs["mass"])
         ts, ke = f["series/time"][()], f["series/kinetic_energy"][()]
         tp = f["particles/time"][()]
         y = f["particles/position"][:, :, 1]
-    a, fr = raw["vibration"]["amplitude"], raw["vibration"]["frequency"]
-    d = raw["scene"]["particles"]["diameter"]
+    a, fr = cfg.vibration.amplitude, cfg.vibration.frequency
+    d = cfg.scene_section.particles.diameter
     t_end = float(ts[-1])
     t_from = max(0.0, t_end - 1.0) if t_from is None else t_from
     norm = mass * a**2 * fr**2
@@ -69,7 +70,7 @@ def summarize_run(path, t_from: float | None = None) -> dict:
     win = ts > t_from
     f_peak, _ = dominant_frequency(ts[win], ke[win])
     ysel = y[tp > t_from]
-    wall = raw["scene"]["wall"]["height"] if raw["scene"]["wall"]["enabled"] else 0.0
+    wall = cfg.scene_section.wall.height if cfg.scene_section.wall.enabled else 0.0
     h = (ysel - wall) / d
     edges, dens = height_histogram(ysel, d, 1.0, wall)
     out = {

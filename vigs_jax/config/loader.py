@@ -56,11 +56,11 @@ def parse_yaml(text: str, source: str = "<text>") -> dict:
     return data
 
 
-def resolve(path: str | Path, what: str = "config file") -> Path:
-    """A path, or a bundled name (e.g. 'demo') looked up in the configs folder."""
+def resolve(path: str | Path, what: str = "config file", bundled: bool = True) -> Path:
+    """A path, or (``bundled``) a bundled name (e.g. 'demo') looked up in the configs folder."""
     p = Path(path)
     # no suffix test: bundled names such as natconv_ra2.9e4 have a dot
-    if not p.exists() and (CONFIG_DIR / f"{path}.yaml").exists():
+    if bundled and not p.exists() and (CONFIG_DIR / f"{path}.yaml").exists():
         p = CONFIG_DIR / f"{path}.yaml"
     if not p.exists():
         raise ConfigError(f"{what} not found: {path}")
@@ -69,9 +69,9 @@ def resolve(path: str | Path, what: str = "config file") -> Path:
     return p
 
 
-def read_yaml(path: str | Path, what: str = "config file") -> dict:
+def read_yaml(path: str | Path, what: str = "config file", bundled: bool = True) -> dict:
     """The top-level mapping of a YAML file (or bundled name); see :func:`parse_yaml`."""
-    p = resolve(path, what)
+    p = resolve(path, what, bundled)
     try:
         text = p.read_text()
     except (OSError, UnicodeDecodeError) as e:

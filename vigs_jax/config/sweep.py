@@ -89,19 +89,19 @@ def load_sweep(source) -> Sweep:
     Touches no jax backend (so precision and ``jax.distributed`` can be set after).
     """
     if isinstance(source, (str, Path)):
-        raw = read_yaml(Path(source), "sweep file")   # names file, line, column on bad YAML
+        spec = read_yaml(source, "sweep file", bundled=False)   # names file, line, column on bad YAML
         base_dir = Path(source).resolve().parent
     else:
-        raw, base_dir = copy.deepcopy(source), Path.cwd()
-    if not isinstance(raw, dict):
+        spec, base_dir = copy.deepcopy(source), Path.cwd()
+    if not isinstance(spec, dict):
         raise ConfigError("a sweep file must be a mapping at the top level")
-    for k in raw:
+    for k in spec:
         if k not in SWEEP_KEYS:
             raise ConfigError(f"unknown sweep key '{k}' (allowed: {', '.join(SWEEP_KEYS)})")
-    if "base" not in raw or ("grid" in raw) == ("cases" in raw):
+    if "base" not in spec or ("grid" in spec) == ("cases" in spec):
         raise ConfigError("a sweep needs 'base' (a config) and one of 'grid' (a product of axes) or "
                           "'cases' (a list of mappings with the same keys)")
-    base = raw["base"]
+    base = spec["base"]
     if isinstance(base, str):
         p = Path(base)
         if not p.is_absolute() and (base_dir / p).exists():
@@ -112,21 +112,21 @@ def load_sweep(source) -> Sweep:
         user = copy.deepcopy(base)
     else:
         raise ConfigError(f"sweep 'base' = {base!r} must be a config name, a path or a mapping")
-    if raw.get("preset"):
-        user = apply_preset(user, raw["preset"])
-    if raw.get("overrides"):
-        if not isinstance(raw["overrides"], dict):
+    if spec.get("preset"):
+        user = apply_preset(user, spec["preset"])
+    if spec.get("overrides"):
+        if not isinstance(spec["overrides"], dict):
             raise ConfigError("sweep 'overrides' must be a mapping of config sections")
-        user = deep_update(user, raw["overrides"])
-    if "grid" in raw:
-        grid = raw["grid"]
+        user = deep_update(user, spec["overrides"])
+    if "grid" in spec:
+        grid = spec["grid"]
         if not isinstance(grid, dict) or not grid:
             raise ConfigError("sweep 'grid' must be a non-empty mapping of dotted config keys to values")
         keys = tuple(grid)
         axes = [_axis_values(k, grid[k]) for k in keys]
         combos = list(itertools.product(*axes))
     else:
-        keys, combos = _case_list(raw["cases"])
+        keys, combos = _case_list(spec["cases"])
     configs = []
     for c, vals in enumerate(combos):
         case = copy.deepcopy(user)
@@ -140,17 +140,17 @@ def load_sweep(source) -> Sweep:
     first = configs[0]
     for c, cfg in enumerate(configs[1:], 1):
         _same_layout(first, cfg, keys, c)
-    bs = raw.get("batch_size", min(len(configs), 16))
+    bs = spec.get("batch_size", min(len(configs), 16))
     if isinstance(bs, bool) or not isinstance(bs, int) or bs < 1:
         raise ConfigError(f"sweep 'batch_size' = {bs!r} is out of range: must be an integer >= 1")
     dur = first.run.duration
-    wf = raw.get("window_from", 0.5 * dur)
+    wf = spec.get("window_from", 0.5 * dur)
     if isinstance(wf, bool) or not isinstance(wf, (int, float)) or not 0 <= wf < dur:
         raise ConfigError(f"sweep 'window_from' = {wf!r} is out of range: must be in [0, time.duration = {dur:g})")
-    sp = raw.get("store_particles", True)
+    sp = spec.get("store_particles", True)
     if not isinstance(sp, bool):
         raise ConfigError(f"sweep 'store_particles' = {sp!r} must be true or false")
-    return Sweep(keys, np.asarray(combos, float), tuple(configs), bs, float(wf), sp, raw)
+    return Sweep(keys, np.asarray(combos, float), tuple(configs), bs, float(wf), sp, spec)
 
 
 def _resolve_config(path: str) -> Path:
