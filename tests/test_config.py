@@ -98,3 +98,144 @@ def test_presets_set_dt_from_the_collision_time_and_the_numerics():
     assert config.load("demo", preset="fast").scene.fluid is None
     with pytest.raises(ConfigError, match="preset 'ultra' not found"):
         config.load("demo", preset="ultra")
+
+
+# ---- typed sections, YAML spellings and refusals (issue 15 item 3, issue 17 item 5) ----
+
+def test_typed_sections_mirror_the_yaml():
+    cfg = config.load("paper_vigs")
+    assert cfg.time.dt == 1e-5 and cfg.params.dt.dtype == "float32" and cfg.fluid.cells_per_diameter == 8
+    assert cfg.scene_section.particles.diameter == cfg.scene.diameter and cfg.fluid.enabled
+    assert cfg.gravity_vector == (0.0, -9.81, 0.0) and cfg.precision == "float32"
+    assert cfg.raw == cfg.to_dict() and list(cfg.to_dict()) == list(config.DEFAULT_KEYS)
+    back = config.from_yaml_text(cfg.to_yaml())
+    assert back.sections == cfg.sections and back.scene == cfg.scene
+    hash(cfg.sections)          # frozen sections are hashable (cacheable beside Scene)
+    with pytest.raises(Exception):
+        cfg.time.dt = 1.0
+
+
+def test_dotted_and_nested_keys_are_the_same_key():
+    a = config.from_dict({"vibration.amplitude": 0.005, "fluid": {"enabled": True}, "fluid.coupling_interval": 5})
+    b = config.from_dict({"vibration": {"amplitude": 0.005}, "fluid": {"enabled": True, "coupling_interval": 5}})
+    assert a.sections == b.sections and a.fluid.coupling_interval == 5
+    over = config.load("demo", overrides={"vibration.frequency": 40})
+    assert over.vibration.frequency == 40.0
+
+
+def test_param_keys_name_params_fields():
+    from vigs_jax.config import PARAM_KEYS, Params, param_field
+
+    assert param_field("vibration.amplitude") == "amplitude" and param_field("fluid.viscosity") == "viscosity"
+    assert param_field("amplitude") == "amplitude"          # bare field names stay accepted
+    assert set(PARAM_KEYS.values()) <= set(Params._fields)
+    with pytest.raises(ConfigError, match=r"'vibration\.amplitud'.*vibration\.amplitude"):
+        param_field("vibration.amplitud")
+
+
+def test_gravity_vector_and_optional_string():
+    cfg = config.from_dict({"gravity": [0, -9.81, 1.0]})
+    assert list(cfg.params.gravity) == pytest.approx([0, -9.81, 1.0]) and cfg.raw["gravity"] == [0.0, -9.81, 1.0]
+    with pytest.raises(ConfigError, match="'gravity' as a vector must have 3 numbers"):
+        config.from_dict({"gravity": [0, 1]})
+    with pytest.raises(ConfigError, match="'gravity' must be a number or a 3-vector"):
+        config.from_dict({"gravity": "down"})
+    with pytest.raises(ConfigError, match="'initial.packing' must be a string or null"):
+        config.from_dict({"initial": {"packing": 3}})
+    with pytest.raises(ConfigError, match="'fluid.enabled' must be true or false"):
+        config.from_dict({"fluid": {"enabled": "yes please"}})
+    with pytest.raises(ConfigError, match="'scene' must be a mapping"):
+        config.from_dict({"scene": 3})
+
+
+@pytest.mark.parametrize("value", [float("inf"), float("nan")])
+def test_non_finite_numbers_are_refused(value):
+    with pytest.raises(ConfigError, match="'vibration.amplitude' must be finite"):
+        config.from_dict({"vibration": {"amplitude": value}})
+
+
+def test_every_yaml_number_spelling_is_a_number(tmp_path):
+    text = ("time: {dt: 1e-5, duration: .5}\nmaterial: {youngs_modulus: 5.0e7}\n"
+            "output: {snapshot_rate: 1E2, chunk_snapshots: 1e1}\n")
+    d = config.parse_yaml(text)
+    assert d["time"] == {"dt": 1e-5, "duration": 0.5} and d["material"]["youngs_modulus"] == 5e7
+    assert d["output"]["snapshot_rate"] == 100.0
+    p = tmp_path / "c.yaml"
+    p.write_text(text)
+    cfg = config.load(p)
+    assert cfg.time.dt == 1e-5 and cfg.time.duration == 0.5 and cfg.output.chunk_snapshots == 10
+    assert isinstance(cfg.output.chunk_snapshots, int)
+    assert config.parse_yaml("a: -.5e3\nb: 1_000\nc: 3\nd: '1e-5'\ne: .inf") == {
+        "a": -500.0, "b": 1000, "c": 3, "d": "1e-5", "e": float("inf")}
+
+
+@pytest.mark.parametrize("text, words", [
+    ("time: {dt: 1e-5\nmaterial: 3\n", ["c.yaml", "invalid YAML", "line ", "column "]),
+    ("time:\n  dt: 1e-5\n dur: 3\n", ["c.yaml", "invalid YAML", "line 3"]),
+    ("scene: !!python/object/apply:os.system ['true']\n", ["c.yaml", "python/object", "plain YAML"]),
+    ("- 1\n- 2\n", ["c.yaml", "must be a mapping", "list"]),
+    ("3.5\n", ["c.yaml", "must be a mapping", "float"]),
+    ("", ["c.yaml", "empty config"]),
+    ("# only a comment\n", ["c.yaml", "empty config"]),
+])
+def test_bad_yaml_files_are_refused_by_name(tmp_path, text, words):
+    p = tmp_path / "c.yaml"
+    p.write_text(text)
+    with pytest.raises(ConfigError) as e:
+        config.load(p)
+    for w in words:
+        assert w in str(e.value), (w, str(e.value))
+
+
+def test_directory_and_missing_paths_are_refused(tmp_path):
+    with pytest.raises(ConfigError, match="is a directory"):
+        config.load(tmp_path)
+    with pytest.raises(ConfigError, match="config file not found"):
+        config.load(tmp_path / "nope.yaml")
+
+
+def test_presets_take_dotted_keys(tmp_path, monkeypatch):
+    import importlib
+
+    presets_mod = importlib.import_module("vigs_jax.config.preset")
+
+    (tmp_path / "dotted.yaml").write_text("dt_per_collision: 20\nconfig:\n  fluid.coupling_interval: 6\n"
+                                          "  fluid.cells_per_diameter: 4\n")
+    monkeypatch.setattr(presets_mod, "PRESET_DIR", tmp_path)
+    cfg = config.load("paper_vigs", preset="dotted")
+    assert cfg.fluid.coupling_interval == 6 and cfg.fluid.cells_per_diameter == 4
+    tc, _ = config.collision_time_limit(cfg)
+    assert cfg.time.dt <= tc / 20
+
+
+def test_sweep_spec_lives_in_config():
+    from vigs_jax.config.sweep import load_sweep as spec_loader
+    from vigs_jax.sweep import load_sweep
+
+    assert load_sweep is spec_loader
+    sw = load_sweep({"base": "demo", "grid": {"vibration.amplitude": [0.002, 0.003]}})
+    assert sw.n_cases == 2 and [c.vibration.amplitude for c in sw.configs] == [0.002, 0.003]
+    with pytest.raises(ConfigError, match="sweep file not found"):
+        load_sweep("demo")          # a sweep is a file, not a bundled scene name
+
+
+def test_sweep_file_yaml_errors_name_the_file(tmp_path):
+    from vigs_jax.sweep import load_sweep
+
+    p = tmp_path / "s.yaml"
+    p.write_text("base: demo\ngrid: {vibration.amplitude: [1e-3, 2e-3]\n")
+    with pytest.raises(ConfigError, match=r"s\.yaml: invalid YAML at line"):
+        load_sweep(p)
+    p.write_text("base: demo\ngrid: {vibration.amplitude: [1e-3, 2e-3]}\n")
+    assert load_sweep(p).values[:, 0].tolist() == [1e-3, 2e-3]
+
+
+def test_natconv_config_is_typed():
+    from vigs_jax import natconv
+
+    cfg = natconv.load("natconv_ra2.9e4", {"grid.dx": 0.0125})
+    assert cfg.grid.dx == 0.0125 and cfg["container"]["height"] == cfg.container.height
+    assert natconv.from_dict(config.to_dict(cfg)) == cfg
+    assert natconv.numbers(cfg)["Ra"] == pytest.approx(2.86e4, rel=1e-2)
+    with pytest.raises(ConfigError, match="unknown key 'solver.cfll'"):
+        natconv.from_dict({"solver": {"cfll": 0.3}})

@@ -47,14 +47,15 @@ from .checks import collision_time_limit, fluid_cell_size, hertz_collision_time,
 from .core import Config, from_dict
 from .keys import PARAM_KEYS, param_field
 from .loader import CONFIG_DIR, Loader, from_yaml_text, load, parse_yaml, read_yaml
-from .presets import PRESET_DIR, apply_preset, presets
+from .preset import PRESET_DIR, apply_preset, presets
+from .schema import DEFAULT_KEYS
 from .schema import (Container, Fluid, Initial, Material, Neighbor, Output, Particles, SceneSection, Sections,
                      Time, Vibration, Wall)
 from .typed import ConfigError, deep_update, nest_dotted, parse, require, to_dict
 from .views import FluidScene, Params, RunOptions, Scene, make_params
 
 __all__ = [
-    "CONFIG_DIR", "PARAM_KEYS", "PRESET_DIR", "Config", "ConfigError", "Container", "Fluid", "FluidScene",
+    "CONFIG_DIR", "DEFAULT_KEYS", "PARAM_KEYS", "PRESET_DIR", "Config", "ConfigError", "Container", "Fluid", "FluidScene",
     "Initial", "Loader", "Material", "Neighbor", "Output", "Params", "Particles", "RunOptions", "Scene",
     "SceneSection", "Sections", "Time", "Vibration", "Wall", "apply_preset", "collision_time_limit",
     "deep_update", "fluid_cell_size", "from_dict", "from_yaml_text", "hertz_collision_time", "load",

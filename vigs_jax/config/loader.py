@@ -86,7 +86,7 @@ def load(path: str | Path, overrides: dict | None = None, preset: str | None = N
     file; ``overrides`` apply last.
     """
     from .core import from_dict
-    from .presets import apply_preset, deep_update
+    from .preset import apply_preset, deep_update
 
     user: dict[str, Any] = read_yaml(path)
     if preset:

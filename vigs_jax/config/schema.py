@@ -170,3 +170,6 @@ class Sections:
         """Gravity as a 3-vector [m/s^2] (a magnitude points along -Y)."""
         g = self.gravity
         return (0.0, -g, 0.0) if isinstance(g, float) else tuple(g)
+
+
+DEFAULT_KEYS = tuple(f.name for f in dataclasses.fields(Sections))   # the top-level YAML keys, in order

@@ -17,7 +17,7 @@ import numpy as np
 
 from .core import from_dict
 from .loader import CONFIG_DIR, read_yaml
-from .presets import apply_preset
+from .preset import apply_preset
 from .typed import ConfigError, deep_update
 
 SWEEP_KEYS = ("base", "preset", "overrides", "grid", "cases", "batch_size", "window_from", "store_particles")
