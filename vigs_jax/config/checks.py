@@ -50,8 +50,10 @@ def fluid_cell_size(cfg) -> float:
     return s.scene.particles.diameter / s.fluid.cells_per_diameter
 
 
-def validate(s: Sections) -> None:
-    """Reject non-physical values with the key, the value and the limit."""
+def validate(s) -> None:
+    """Reject non-physical values with the key, the value and the limit (``s``: Sections,
+    a Config or a config mapping)."""
+    s = _sections(s)
     sc, m, vib, t, o, ini = s.scene, s.material, s.vibration, s.time, s.output, s.initial
     p, c, w, nb = sc.particles, sc.container, sc.wall, sc.neighbor
     d = p.diameter

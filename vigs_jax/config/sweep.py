@@ -62,7 +62,7 @@ def _axis_values(key: str, spec) -> list:
     for v in spec:
         if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
             raise ConfigError(f"sweep 'grid.{key}' holds {v!r}: every value must be a finite number")
-    return list(spec)   # ints stay ints (integer config keys reject floats)
+    return list(spec)   # ints stay ints (an integer key takes only integral values)
 
 
 def _case_list(cases):
