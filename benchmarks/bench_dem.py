@@ -33,8 +33,9 @@ def run_precision(precision: str, state_file: str | None, batches, steps: int, s
     import numpy as np
 
     from vigs_jax import config
-    from vigs_jax.dem.model import build
-    from vigs_jax.run import advance, chunk_fn, fit_capacity, simulate, stack_states
+    from vigs_jax import build
+    from vigs_jax.dem import sizing
+    from vigs_jax.run import advance, chunk_fn, simulate
 
     cfg = config.load("paper_vdgs", {"precision": precision, **({"scene": {"neighbor": {"skin": skin}}} if skin else {})})
     dem = build(cfg.scene)
@@ -49,8 +50,8 @@ def run_precision(precision: str, state_file: str | None, batches, steps: int, s
         state = simulate(cfg, None, progress=False, duration=0.2).state
     # one chunk, then the buffer sizes the driver would use for this bed
     state = advance(dem, state, params, 250, 1, steps // 250)[0]
-    state = fit_capacity(dem, state, params, slack=1.0)
-    dt = float(cfg.raw["time"]["dt"])
+    state = dem.canonical(sizing.fit(dem, state, params, slack=1.0))
+    dt = cfg.time.dt
     n_free = cfg.scene.n_particles
     out = []
     for b in batches:
@@ -61,7 +62,7 @@ def run_precision(precision: str, state_file: str | None, batches, steps: int, s
             amps = np.linspace(0.9, 1.1, b) * float(cfg.params.amplitude)
             pr = jax.tree_util.tree_map(lambda x: jnp.stack([x] * b), params)
             pr = pr.replace(amplitude=jnp.asarray(amps, params.amplitude.dtype))
-            st = stack_states([state] * b)
+            st = dem.stack([state] * b)
             fn = chunk_fn(dem, 250, 1, steps // 250, True)
         # warm-up (compile) and make sure the capacity holds for the timed chunk
         st, _, _, replays = advance(dem, st, pr, 250, 1, steps // 250, batched=b > 0)

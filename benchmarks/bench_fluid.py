@@ -32,9 +32,8 @@ def main():
     import jax
     import jax.numpy as jnp
 
-    from vigs_jax import config, io
-    from vigs_jax.coupling import ib_fluid_step
-    from vigs_jax.dem.model import build
+    from vigs_jax import build, config, io
+    from vigs_jax.fluid.ib_step import ib_fluid_step
     from vigs_jax.fluid import ib, navier_stokes
     from vigs_jax.fluid.pressure import poisson_solver, project
     from vigs_jax.packing import initial_state
@@ -55,9 +54,9 @@ def main():
             state = coupled(state)
         fluid = jax.jit(lambda s: dem.fluid_step(s, params))
         t_fluid = best_time(fluid, state)
-        t_dem = best_time(jax.jit(lambda s: jax.lax.fori_loop(0, n_c, lambda _, x: dem.dry.step(x, params), s)), state)
-        # the driver's path: the coupling tested once per block (Immersed.advance_steps)
-        t_coupled = best_time(jax.jit(lambda s: dem.advance_steps(s, params, n_c)), state)
+        t_dem = best_time(jax.jit(lambda s: jax.lax.fori_loop(0, n_c, lambda _, x: dem.dem.step(x, params), s)), state.dem)
+        # the driver's path: the coupling tested once per block (CoupledModel.advance)
+        t_coupled = best_time(jax.jit(lambda s: dem.advance(s, params, n_c)), state)
         t_cond = best_time(coupled, state)  # a cond in every DEM step
         cells = dem.grid.size
         dt_f = float(cfg.params.dt) * n_c
@@ -70,8 +69,8 @@ def main():
     parts = {}
     if args.parts:
         g = dem.grid
-        h = state.hydro
-        x, v, w = dem.all_motion(state, params)
+        h = state.fluid
+        x, v, w = dem.all_motion(state.dem, params)
         solve = poisson_solver(g, "float32")
         cov = ib.cover(g, x, dem.scene.radius)
         s_p, a, b = ib.rigid_moments(g, cov, x, v, w)

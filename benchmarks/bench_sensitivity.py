@@ -29,7 +29,7 @@ def child(precision: str, n: int) -> list[dict]:
     import jax.numpy as jnp
 
     from vigs_jax import config
-    from vigs_jax.dem.model import build
+    from vigs_jax import build
     from vigs_jax.run import simulate
     from vigs_jax.sensitivity import _compiled
 

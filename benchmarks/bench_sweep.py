@@ -30,8 +30,8 @@ def child(devices: int, dry_batches, imm_batches, dry_steps: int, imm_steps: int
     import numpy as np
 
     from vigs_jax import config
-    from vigs_jax.dem.model import build
-    from vigs_jax.run import simulate, stack_states
+    from vigs_jax import build
+    from vigs_jax.run import simulate
     from vigs_jax.sweep import _globalize, case_mesh, sharded_chunk_fn
 
     sys.path.insert(0, os.path.dirname(__file__))
@@ -54,7 +54,7 @@ def child(devices: int, dry_batches, imm_batches, dry_steps: int, imm_steps: int
             amps = np.linspace(0.9, 1.1, b) * float(p0.amplitude) if b > 1 else [float(p0.amplitude)]
             pb = jax.tree_util.tree_map(lambda *x: np.stack(x), *[jax.tree_util.tree_map(np.asarray, p0).replace(
                 amplitude=np.asarray(a, np.float32)) for a in amps])
-            sb = stack_states([state] * b)
+            sb = dem.stack([state] * b)
             sg, pg = _globalize(sb, mesh), _globalize(pb, mesh)
             fn = sharded_chunk_fn(dem, sps, fn_steps // sps, 1, mesh)
             wall = best_time(fn, sg, pg, repeats=1 if b >= 16 else 2)

@@ -30,8 +30,7 @@ def main():
     import jax
     import jax.numpy as jnp
 
-    from vigs_jax import config, io
-    from vigs_jax.dem.model import build
+    from vigs_jax import build, config, io
     from vigs_jax.packing import initial_state
 
     cfg = config.load("paper_vigs", {"fluid": {"cells_per_diameter": args.grid, "ib_iterations": 1}})
@@ -39,7 +38,7 @@ def main():
     params = jax.tree_util.tree_map(jnp.asarray, cfg.params)
     state = (dem.init_state(io.load_packing(args.packing), params) if args.packing
              else initial_state(cfg, dem, params, progress=False))
-    state = jax.jit(lambda s: dem.advance_steps(s, params, 10 * cfg.scene.fluid.coupling_interval))(state)
+    state = jax.jit(lambda s: dem.advance(s, params, 10 * cfg.scene.fluid.coupling_interval))(state)
     fn = jax.jit(lambda s: dem.fluid_step(s, params))
     hlo = fn.lower(state).compile().as_text()
     jax.block_until_ready(fn(state))

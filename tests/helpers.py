@@ -8,7 +8,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from vigs_jax import config
-from vigs_jax.dem.model import build
+from vigs_jax.models import build
 
 
 def tiny_config(**over):

@@ -8,9 +8,11 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from vigs_jax import config, coupling, io
-from vigs_jax.dem.model import DEM, build
-from vigs_jax.run import SimulationError, chunk_fn, restart, simulate, stack_states
+from vigs_jax import build, config, io
+from vigs_jax.dem.model import DEMModel
+from vigs_jax.errors import Error, SimulationError
+from vigs_jax.models.coupled import CoupledModel, CoupledState
+from vigs_jax.run import chunk_fn, restart, simulate
 
 TINY = {
     "scene": {"particles": {"count": 30}, "container": {"radius": 0.025, "height": 0.1},
@@ -36,11 +38,11 @@ def test_dry_scene_traces_no_fluid():
     cfg = config.from_dict({k: v for k, v in TINY.items() if k != "fluid"})
     assert cfg.scene.fluid is None and cfg.params.fluid_density == 0.0
     dem = build(cfg.scene)
-    assert type(dem) is DEM
+    assert type(dem) is DEMModel
     params = jax.tree_util.tree_map(jnp.asarray, cfg.params)
     state = dem.init_state(
                            np.stack([np.linspace(-0.015, 0.015, 30), np.full(30, 0.05), np.zeros(30)], 1), params)
-    assert state.hydro is None
+    assert not hasattr(state, "fluid") and not hasattr(state, "hydro")
     text = str(jax.make_jaxpr(lambda s: dem.step(s, params))(state))
     assert "dot_general" not in text  # the pressure solve's matrix products are absent
 
@@ -78,7 +80,7 @@ def test_divergence_free_in_the_fluid_every_fluid_step(immersed):
 
     def one(s, _):
         s = jax.lax.fori_loop(0, n_c, lambda _, x: dem.step(x, params), s)
-        return s, (dem.max_divergence(s), s.hydro.cfl)
+        return s, (dem.max_divergence(s), s.fluid.cfl)
 
     state, (div, cfl) = jax.jit(lambda s: jax.lax.scan(one, s, None, length=20))(state)
     assert float(jnp.max(div)) < 1e-6, div
@@ -91,8 +93,8 @@ def test_restart_continues_the_same_immersed_trajectory(immersed, tmp_path):
     straight = simulate(c, tmp_path / "a.h5", progress=False)
     simulate(c, tmp_path / "b.h5", progress=False, duration=0.01)
     cont = restart(tmp_path / "b.h5", duration=0.02, progress=False)
-    np.testing.assert_allclose(np.asarray(cont.state.pos), np.asarray(straight.state.pos), atol=1e-12)
-    for a, b in zip(cont.state.hydro.u, straight.state.hydro.u):
+    np.testing.assert_allclose(np.asarray(cont.state.dem.pos), np.asarray(straight.state.dem.pos), atol=1e-12)
+    for a, b in zip(cont.state.fluid.u, straight.state.fluid.u):
         np.testing.assert_allclose(np.asarray(a), np.asarray(b), atol=1e-10)
     with h5py.File(tmp_path / "a.h5") as fa, h5py.File(tmp_path / "b.h5") as fb:
         assert fb["fields/time"].shape == fa["fields/time"].shape
@@ -122,12 +124,12 @@ def test_vmapped_batch_equals_single_runs(immersed):
     for a in amps:
         s, _ = fn(res.state, p0.replace(amplitude=jnp.asarray(a)))
         singles.append(s)
-    batch = stack_states([res.state, res.state])
+    batch = dem.stack([res.state, res.state])
     pb = jax.tree_util.tree_map(lambda x: jnp.stack([x, x]), p0).replace(amplitude=jnp.asarray(amps))
     sb, _ = chunk_fn(dem, 15, 2, 2, batched=True)(batch, pb)
     for k, s in enumerate(singles):
-        np.testing.assert_allclose(np.asarray(sb.pos[k]), np.asarray(s.pos), atol=1e-12)
-        np.testing.assert_allclose(np.asarray(sb.hydro.u[1][k]), np.asarray(s.hydro.u[1]), atol=1e-10)
+        np.testing.assert_allclose(np.asarray(sb.dem.pos[k]), np.asarray(s.dem.pos), atol=1e-12)
+        np.testing.assert_allclose(np.asarray(sb.fluid.u[1][k]), np.asarray(s.fluid.u[1]), atol=1e-10)
 
 
 def test_config_errors_name_key_value_and_limit():
@@ -141,7 +143,7 @@ def test_config_errors_name_key_value_and_limit():
     with pytest.raises(config.ConfigError) as e:
         config.from_dict(config.deep_update(TINY, {"scene": {"container": {"height": 0.1013}}}))
     assert "scene.container.height" in str(e.value) and "multiple of the fluid cell" in str(e.value)
-    assert isinstance(coupling.Immersed, type) and io.FORMAT
+    assert isinstance(CoupledModel, type) and io.FORMAT
 
 
 def test_stream_function_finds_the_roll_of_a_known_flow():
@@ -185,7 +187,7 @@ def test_amplitude_ramp_is_smooth_and_consistent():
 
 @pytest.mark.parametrize("start, k", [(7, 25), (7, 3), (0, 30)])
 def test_block_of_steps_equals_step_by_step(immersed, start, k):
-    """advance_steps (one coupling test per block) = k calls of step (a cond per
+    """advance (one coupling test per block) = k calls of step (a cond per
     step), from an unaligned start: the same spheres and fluid to round-off (XLA
     fuses the two programs differently: 4e-16 N in the forces, float64)."""
     cfg, path, res = immersed
@@ -193,29 +195,30 @@ def test_block_of_steps_equals_step_by_step(immersed, start, k):
     params = jax.tree_util.tree_map(jnp.asarray, cfg.params)
     s0 = jax.jit(lambda s: jax.lax.fori_loop(0, start, lambda _, x: dem.step(x, params), s))(res.state)
     want = jax.jit(lambda s: jax.lax.fori_loop(0, k, lambda _, x: dem.step(x, params), s))(s0)
-    got = jax.jit(lambda s: dem.advance_steps(s, params, k))(s0)
-    assert int(got.step) == int(want.step) == int(s0.step) + k
+    got = jax.jit(lambda s: dem.advance(s, params, k))(s0)
+    assert int(got.dem.step) == int(want.dem.step) == int(s0.dem.step) + k
     close = lambda a, b: np.testing.assert_allclose(  # noqa: E731
         np.asarray(a), np.asarray(b), rtol=0, atol=1e-11 * float(np.abs(np.asarray(b)).max()))
-    close(got.pos, want.pos)
-    close(got.vel, want.vel)
-    close(got.hydro.force, want.hydro.force)
-    for a, b in zip(got.hydro.u, want.hydro.u):
+    close(got.dem.pos, want.dem.pos)
+    close(got.dem.vel, want.dem.vel)
+    close(got.fluid.force, want.fluid.force)
+    for a, b in zip(got.fluid.u, want.fluid.u):
         close(a, b)
 
 
 def test_non_finite_fluid_sets_the_guard_bit(immersed):
-    """A NaN or an inf in the velocity raises ERR_FLUID_NONFINITE after the fluid
+    """A NaN or an inf in the velocity raises Error.FLUID_NONFINITE after the fluid
     step (tested through the CFL maximum and max|p|); a clean step does not."""
-    from vigs_jax.dem.model import ERR_FLUID_NONFINITE
+    ERR_FLUID_NONFINITE = int(Error.FLUID_NONFINITE)
 
     cfg, path, res = immersed
     dem = build(cfg.scene)
     params = jax.tree_util.tree_map(jnp.asarray, cfg.params)
     step = jax.jit(lambda s: dem.fluid_step(s, params))
-    h = res.state.hydro
-    bad_u = res.state.set(hydro=h.set(u=(h.u[0], h.u[1].at[3, 4, 2].set(jnp.nan), h.u[2])))
-    inf_u = res.state.set(hydro=h.set(u=(h.u[0].at[2, 5, 3].set(jnp.inf), h.u[1], h.u[2])))
-    assert not int(step(res.state).error) & ERR_FLUID_NONFINITE
-    assert int(step(bad_u).error) & ERR_FLUID_NONFINITE
-    assert int(step(inf_u).error) & ERR_FLUID_NONFINITE
+    h = res.state.fluid
+    bad_u = res.state.set(fluid=h.set(u=(h.u[0], h.u[1].at[3, 4, 2].set(jnp.nan), h.u[2])))
+    inf_u = res.state.set(fluid=h.set(u=(h.u[0].at[2, 5, 3].set(jnp.inf), h.u[1], h.u[2])))
+    assert isinstance(res.state, CoupledState)
+    assert not int(step(res.state).dem.error) & ERR_FLUID_NONFINITE
+    assert int(step(bad_u).dem.error) & ERR_FLUID_NONFINITE
+    assert int(step(inf_u).dem.error) & ERR_FLUID_NONFINITE

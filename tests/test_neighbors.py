@@ -9,7 +9,8 @@ from vigs_jax import config
 from vigs_jax.dem import neighbors as nb
 from vigs_jax.dem.contact import contact_forces, material
 from vigs_jax.dem.geometry import random_insertion
-from vigs_jax.dem.model import sphere_mass
+from vigs_jax.dem import integrator, lists
+from vigs_jax.dem.state import sphere_mass
 from vigs_jax.run import advance
 
 D = 0.01
@@ -104,16 +105,16 @@ def test_sticking_contact_survives_forced_rebuilds():
 
     def forced(s, p):
         new, hist = nb.force_rebuild(dem.spec, dem.nbr_fns, s.nbr, dem.all_positions(s.pos, s.phase, p),
-                                     dem._pair_history(s))
-        return dem._with_pair_history(s.set(nbr=new), hist)
+                                     lists.pair_history(s))
+        return lists.with_pair_history(s.set(nbr=new), hist)
 
     @jax.jit
     def run(s, p, rebuild_every, wipe):
         def body(k, s):
-            s = dem.kick_drift(s, p)
+            s = integrator.kick_drift(dem, s, p)
             s = jax.lax.cond(k % rebuild_every == 0, lambda x: forced(x, p), lambda x: x, s)
             s = jax.lax.cond(wipe & (k == 50), lambda x: x.set(pair_shear=0 * x.pair_shear), lambda x: x, s)
-            return dem.force_kick(s, p)
+            return integrator.force_kick(dem, s, p)
         return jax.lax.fori_loop(0, 400, body, s)
 
     ref = run(s, p, 10**6, False)
@@ -176,12 +177,10 @@ def test_list_stays_exact_between_rebuilds():
 
 
 def test_batched_overflow_reallocates_every_member():
-    from vigs_jax.run import stack_states
-
     cfg, dem, p, s = _converging_column()
     pb = jax.tree_util.tree_map(lambda x: jnp.stack([x, x]), p)
     pb = pb.replace(amplitude=jnp.asarray([0.0, 0.002]))
-    a, _, _, replays = advance(dem, stack_states([s, s]), pb, 500, 1, 1, batched=True)
+    a, _, _, replays = advance(dem, dem.stack([s, s]), pb, 500, 1, 1, batched=True)
     assert replays >= 1 and int(np.max(np.asarray(a.error))) == 0
     for k in range(2):
         pk = jax.tree_util.tree_map(lambda x: x[k], pb)

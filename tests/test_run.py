@@ -8,7 +8,7 @@ import pytest
 import yaml
 
 from vigs_jax import config, io
-from vigs_jax.dem.model import COUNT_COLUMNS
+from vigs_jax.dem.state import COUNT_COLUMNS
 from vigs_jax.run import SimulationError, restart, simulate
 
 TINY = {

@@ -9,8 +9,7 @@ import pytest
 from helpers import setup, tiny_config
 from vigs_jax import config
 from vigs_jax.dem.geometry import random_insertion
-from vigs_jax.dem.model import build
-from vigs_jax.run import stack_states
+from vigs_jax import build
 from vigs_jax.sensitivity import _compiled, _default_chunk, ensemble_sensitivity, sensitivity
 
 DRY_WRT = ("amplitude", "frequency", "restitution", "friction")
@@ -78,7 +77,7 @@ def test_ensemble_is_the_mean_of_members(dry_bed):
     cfg, dem, p, s = dry_bed
     rng = np.random.default_rng(0)
     s2 = s.set(pos=s.pos + jnp.asarray(rng.normal(scale=1e-5, size=s.pos.shape)))
-    ens = ensemble_sensitivity(dem, stack_states([s, s2]), p, ("amplitude",), "etk", 400)
+    ens = ensemble_sensitivity(dem, dem.stack([s, s2]), p, ("amplitude",), "etk", 400)
     singles = [sensitivity(dem, x, p, ("amplitude",), "etk", 400).grad["amplitude"] for x in (s, s2)]
     np.testing.assert_allclose(ens["samples"]["amplitude"], singles, rtol=1e-10)
     assert ens["mean"]["amplitude"] == pytest.approx(np.mean(singles), rel=1e-10)

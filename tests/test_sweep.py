@@ -15,9 +15,9 @@ import yaml
 from vigs_jax import config, io
 from vigs_jax.config import ConfigError
 from vigs_jax.dem.geometry import random_insertion
-from vigs_jax.dem.model import build
+from vigs_jax import build
 from vigs_jax.packing import settle
-from vigs_jax.sweep import _advance, case_mesh, load_sweep, read_summary, run_sweep
+from vigs_jax.sweep import batch_stepper, case_mesh, load_sweep, read_summary, run_sweep
 
 BASE = {
     "scene": {"particles": {"count": 40, "diameter": 0.01}, "container": {"radius": 0.025, "height": 0.1},
@@ -121,7 +121,6 @@ def test_overflow_in_one_case_reallocates_the_batch(swept):
     sw, _, _ = swept
     cfg = sw.configs[0]
     dem = build(cfg.scene)
-    from vigs_jax.run import stack_states
     from vigs_jax.sweep import _globalize
     p = [jax.tree_util.tree_map(jnp.asarray, c.params) for c in sw.configs[:2]]
     s0 = dem.init_state(io.load_packing(cfg.run.packing), p[0])
@@ -130,10 +129,11 @@ def test_overflow_in_one_case_reallocates_the_batch(swept):
     mesh = case_mesh()
     pb = _globalize(jax.tree_util.tree_map(lambda *x: np.stack(x), *p), mesh)
     failed = np.zeros(2, bool)
-    big, _, ser_big, _ = _advance(dem, _globalize(stack_states([s0, s0]), mesh), pb, 50, 1, 2, mesh, failed)
-    got, _, ser, stop = _advance(dem, _globalize(stack_states([small, small]), mesh), pb, 50, 1, 2, mesh, failed)
-    assert not stop.any() and dem.capacities(got).pairs > caps.pairs // 3
-    np.testing.assert_allclose(np.asarray(got.pos), np.asarray(big.pos), rtol=0, atol=1e-13)
+    step = batch_stepper(dem, pb, 50, 1, 50 * float(cfg.params.dt), lambda t: 2, mesh, failed)
+    big = step(_globalize(dem.stack([s0, s0]), mesh), 0.0)
+    got = step(_globalize(dem.stack([small, small]), mesh), 0.0)
+    assert not got.stop.any() and got.replays >= 1 and dem.capacities(got.state).pairs > caps.pairs // 3
+    np.testing.assert_allclose(np.asarray(got.state.pos), np.asarray(big.state.pos), rtol=0, atol=1e-13)
 
 
 def test_bad_sweeps_name_the_key(packing):

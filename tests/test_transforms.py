@@ -8,7 +8,7 @@ import pytest
 from helpers import dem_for, setup, tiny_config
 from vigs_jax import config
 from vigs_jax.dem.geometry import random_insertion
-from vigs_jax.run import chunk_fn, stack_states
+from vigs_jax.run import chunk_fn
 
 D = 0.01
 PAIRS = [(0.004, 40.0), (0.006, 50.0), (0.008, 60.0), (0.01, 45.0)]
@@ -31,7 +31,7 @@ def test_vmap_batch_equals_single_runs():
         singles.append(fn(s, pi)[0])
     pb = jax.tree_util.tree_map(lambda *x: jnp.stack(x), *[p.replace(amplitude=jnp.asarray(a),
                                 frequency=jnp.asarray(f)) for a, f in PAIRS])
-    sb = stack_states([s] * len(PAIRS))
+    sb = dem.stack([s] * len(PAIRS))
     hoisted = chunk_fn(dem, 10, 5, 6, True)(sb, pb)[0]       # the driver's batched path
     plain = jax.jit(jax.vmap(fn))(sb, pb)[0]                 # plain jax.vmap of the chunk
     for k in range(len(PAIRS)):

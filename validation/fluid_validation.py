@@ -88,7 +88,7 @@ def _write_md(res, path):
 
     lines = ["# Fluid validation", "",
              "Produced by `python validation/fluid_validation.py` (float64; this page is overwritten).",
-             "All cases run the production fluid step `vigs_jax.coupling.ib_fluid_step`.", "",
+             "All cases run the production fluid step `vigs_jax.fluid.ib_step.ib_fluid_step`.", "",
              "## Hagen-Poiseuille flow through the cylinder mask", "",
              "Periodic along the axis, driven by a body force, started from the analytic profile and run for "
              "0.5 R^2/nu. Tolerance (issue 3): 2 %.", "",

@@ -38,8 +38,8 @@ def main(argv=None) -> int:
     import numpy as np
 
     from vigs_jax import config
-    from vigs_jax.dem.model import build
-    from vigs_jax.run import simulate, stack_states
+    from vigs_jax import build
+    from vigs_jax.run import simulate
     from vigs_jax.sensitivity import _compiled, _default_chunk, ensemble_sensitivity
 
     cfg = config.load("demo", {"precision": "float64"})
@@ -51,7 +51,7 @@ def main(argv=None) -> int:
     rng = np.random.default_rng(1)
     members = [s0] + [s0.set(pos=s0.pos + jnp.asarray(rng.normal(scale=1e-7 * d, size=s0.pos.shape)))
                       for _ in range(a.members - 1)]
-    batch = stack_states(members)
+    batch = dem.stack(members)
     out = {"scene": "demo (300 spheres), float64, state after 0.3 s of vibration", "horizon": []}
     if not a.horizons and os.path.exists(a.json):
         with open(a.json) as fh:
@@ -80,12 +80,12 @@ def main(argv=None) -> int:
             s = simulate(cfg, None, state=s, t0=0.0, progress=False, duration=spacing, dem=dem).state
             states.append(s)
         n_short = 1000
-        from vigs_jax.dem.model import Capacities
+        from vigs_jax.dem.state import Capacities
 
         caps = [dem.capacities(x) for x in states]
         top = Capacities(*(None if c[0] is None else int(1.5 * max(c)) for c in zip(*caps)))
         states = [dem.resize(x, p, top) for x in states]
-        ens = ensemble_sensitivity(dem, stack_states(states), p, ("amplitude",), "etk", n_short)
+        ens = ensemble_sensitivity(dem, dem.stack(states), p, ("amplitude",), "etk", n_short)
         from vigs_jax.sweep import load_sweep, run_sweep
 
         amp = float(p.amplitude)

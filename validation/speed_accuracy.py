@@ -120,7 +120,7 @@ def _packing(cfg_name, path, perturb=0.0):
     import numpy as np
 
     from vigs_jax import config, io
-    from vigs_jax.dem.model import build
+    from vigs_jax import build
     from vigs_jax.packing import initial_state
 
     if os.path.exists(path):

@@ -24,6 +24,19 @@ from .api import (analyze_run, build, ensemble_sensitivity, load_sweep, restart,
                   sensitivity, simulate, summarize_run, time_average)
 from .errors import Error, SimulationError  # noqa: E402
 
-__all__ = ["Config", "ConfigError", "Error", "Params", "Scene", "SimulationError", "analyze_run", "build",
+# jax-md (~3 s to import) only when a state type is asked for: `vigs validate` stays fast
+_LAZY = {"State": ("vigs_jax.dem.state", "State"), "CoupledState": ("vigs_jax.models.coupled", "CoupledState"),
+         "Model": ("vigs_jax.models.protocol", "Model"), "RunResult": ("vigs_jax.runner", "RunResult")}
+
+
+def __getattr__(name):
+    if name in _LAZY:
+        import importlib
+
+        mod, attr = _LAZY[name]
+        return getattr(importlib.import_module(mod), attr)
+    raise AttributeError(f"module 'vigs_jax' has no attribute {name!r}")
+
+__all__ = ["Config", "ConfigError", "CoupledState", "Error", "Model", "Params", "RunResult", "State", "Scene", "SimulationError", "analyze_run", "build",
            "ensemble_sensitivity", "from_dict", "load", "load_sweep", "restart", "run_sweep", "sensitivity",
            "set_precision", "simulate", "summarize_run", "time_average", "__version__"]

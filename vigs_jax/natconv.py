@@ -143,38 +143,58 @@ def run(cfg: NatConvConfig, out=None, progress: bool = True) -> dict:
         r_u = max_abs(*(g.u[c] - f.u[c] for c in range(3))) / dt
         return g, tk + dt, dt, r_t, r_u, speed(g), jnp.all(jnp.isfinite(g.T))
 
+    from . import runner
+
     writer = _Writer(out, cfg, grid, nums) if out is not None else None
-    t, steps, t0 = 0.0, 0, time.time()
+    t0 = time.time()
     hist = []
-    status = "max_time reached"
-    umax = 0.0
-    try:
-        while t < s.max_time:
-            flow, tk, dt, r_t, r_u, um, ok = advance(flow)
-            if not bool(ok):
-                status = f"diverged at t = {t:.4g} s (non-finite temperature)"
-                break
-            t += float(tk)
-            steps += k
-            umax = float(um)
-            q = wall_heat_flux(flow.T, grid, th, solid)
-            row = (t, float(r_t) * r_t_scale, float(r_u) * r_u_scale, q["bottom"], q["top"], umax, float(dt))
+    info = {"status": "max_time reached", "umax": 0.0, "steps": 0}
+
+    def chunk(f, t):
+        # one check interval of k steps on the runner; a non-finite temperature keeps
+        # the last finite flow and ends the loop (reported in the summary, not raised)
+        g, tk, dt, r_t, r_u, um, ok = advance(f)
+        if not bool(ok):
+            return runner.Chunk(f, t, None, np.zeros(1, np.int64), 0)
+        t_new = t + float(tk)
+        q = wall_heat_flux(g.T, grid, th, solid)
+        row = (t_new, float(r_t) * r_t_scale, float(r_u) * r_u_scale, q["bottom"], q["top"], float(um), float(dt))
+        return runner.Chunk(g, t_new, row, np.zeros(1, np.int64), 0)
+
+    class _Record(runner.Observer):
+        def on_chunk(self, ch, t_prev):
+            if ch.record is None:
+                return
+            row = ch.record
             hist.append(row)
+            info["steps"] += k
+            info["umax"] = row[5]
             if writer is not None:
-                writer.check(row, flow, grid)
+                writer.check(row, ch.state, grid)
             if progress:
-                print(f"natconv: t = {t:9.4g} s ({t / nums['thermal_time_s']:.3f} H^2/kappa), r_T = {row[1]:.2e}, "
-                      f"r_u = {row[2]:.2e}, |u|max = {umax:.3e} m/s, Q_bottom = {q['bottom']:.4g} K m, "
-                      f"Q_top = {q['top']:.4g} K m",
-                      flush=True)
-            if row[1] < s.tolerance and row[2] < s.tolerance:
-                status = "steady"
-                break
+                print(f"natconv: t = {row[0]:9.4g} s ({row[0] / nums['thermal_time_s']:.3f} H^2/kappa), "
+                      f"r_T = {row[1]:.2e}, r_u = {row[2]:.2e}, |u|max = {row[5]:.3e} m/s, "
+                      f"Q_bottom = {row[3]:.4g} K m, Q_top = {row[4]:.4g} K m", flush=True)
+
+    def finished(ch):
+        if ch.record is None:
+            info["status"] = f"diverged at t = {ch.t:.4g} s (non-finite temperature)"
+            return True
+        if ch.record[1] < s.tolerance and ch.record[2] < s.tolerance:
+            info["status"] = "steady"
+            return True
+        return False
+
+    flow_box = {"flow": flow, "t": 0.0}
+    try:
+        flow_box["flow"], flow_box["t"], _ = runner.drive(chunk, flow, 0.0, lambda t: t >= s.max_time, [_Record()],
+                                                          stop_when=finished)
     except KeyboardInterrupt:
-        status = "interrupted"
+        info["status"] = "interrupted"
         raise
     finally:
-        summary = {"status": status, "steady": status == "steady", "time_s": t, "steps": steps,
+        status, t, umax = info["status"], (hist[-1][0] if hist else 0.0), info["umax"]
+        summary = {"status": status, "steady": status == "steady", "time_s": t, "steps": info["steps"],
                    "wall_s": time.time() - t0, "dt_s": dt0, **nums,
                    "residual_T": hist[-1][1] if hist else float("nan"),
                    "residual_u": hist[-1][2] if hist else float("nan"),
@@ -183,6 +203,7 @@ def run(cfg: NatConvConfig, out=None, progress: bool = True) -> dict:
                    "u_max": umax, "grid_shape": list(grid.shape), "dx": grid.dx}
         if writer is not None:
             writer.close(summary)
+    flow = flow_box["flow"]
     summary["flow"] = flow
     summary["grid"] = grid
     summary["solid"] = solid

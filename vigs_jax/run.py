@@ -120,7 +120,7 @@ def simulate(cfg, out_path=None, state=None, t0: float = 0.0, dem=None, writer=N
         raise
     end = cfg.run.duration if duration is None else duration
     sps, spp = cfg.steps_per_series(), cfg.series_per_snapshot()
-    dt = cfg.nominal_dt() if hasattr(cfg, "nominal_dt") else float(cfg.raw["time"]["dt"])  # float64 time stamps
+    dt = cfg.time.dt  # float64 time stamps
     snap_dt = sps * spp * dt
     k, spf = cfg.run.chunk_snapshots, cfg.snapshots_per_field()
     done0 = int(round(t0 / snap_dt))

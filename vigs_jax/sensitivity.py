@@ -173,7 +173,7 @@ def ensemble_sensitivity(dem, states, params, wrt=("vibration.amplitude",), obse
                          n_steps: int = 1000, checkpoint_every: int | None = None) -> dict:
     """Ensemble estimator of d<observable>/d(param) for long-time averages.
 
-    ``states``: a batch (leading axis M, e.g. ``run.stack_states`` of snapshots
+    ``states``: a batch (leading axis M, e.g. ``model.stack`` of snapshots
     of one trajectory spaced by more than the decorrelation time) of starting
     states on the attractor (``model.stack`` of states; ``wrt``: dotted keys as in
     :func:`sensitivity`). Each member's reverse-mode gradient over the short

@@ -152,7 +152,7 @@ def run_sweep(sweep: Sweep, out_path, progress: bool = True, mesh=None) -> Sweep
     params_all = [jax.tree_util.tree_map(np.asarray, c.params) for c in sweep.configs]
     state0 = initial_state(cfg0, model, jax.tree_util.tree_map(jnp.asarray, params_all[0]), progress=progress)
     sps, spp = cfg0.steps_per_series(), cfg0.series_per_snapshot()
-    dt = cfg0.nominal_dt() if hasattr(cfg0, "nominal_dt") else float(cfg0.raw["time"]["dt"])
+    dt = cfg0.time.dt
     snap_dt = sps * spp * dt
     n_total = int(round(cfg0.run.duration / snap_dt))
     k = cfg0.run.chunk_snapshots
@@ -174,12 +174,8 @@ def run_sweep(sweep: Sweep, out_path, progress: bool = True, mesh=None) -> Sweep
                 status[c] = "running"
             if writer:
                 writer.set_status(status)
-            step = runner.snapshot_stepper(
-                model, params, steps_per_series=sps, series_per_snap=spp, snap_dt=snap_dt,
-                n_snap=lambda t: min(k, n_total - int(round(t / snap_dt))), batched=True, fit=False, max_replays=7,
-                fn=lambda n: sharded_chunk_fn(model, sps, spp, n, mesh), codes=lambda e: _allgather(_local(e)),
-                reallocate=lambda s, p, w: _reallocate(model, s, p, w, mesh), failed=failed,
-                restore=lambda new, old, m: _restore(model, new, old, m, mesh))
+            step = batch_stepper(model, params, sps, spp, snap_dt,
+                                 lambda t: min(k, n_total - int(round(t / snap_dt))), mesh, failed)
             bar = Progress(cfg0.run.duration, progress, label=f"batch {b0 // B + 1}/{-(-sweep.n_cases // B)} t")
             obs = _BatchObserver(sweep, idx, real, failed, status, writer, acc, sps * dt)
             runner.drive(step, state, 0.0, lambda t: int(round(t / snap_dt)) >= n_total,
@@ -204,6 +200,19 @@ def run_sweep(sweep: Sweep, out_path, progress: bool = True, mesh=None) -> Sweep
     out = SweepResult(acc.summary())
     out["status"], out["path"] = status, str(out_path)
     return out
+
+
+def batch_stepper(model, params, sps: int, spp: int, snap_dt: float, n_snap, mesh, failed: np.ndarray):
+    """The runner's ``step`` over a case-sharded batch: the sharded chunk, error words
+    all-gathered over processes, common re-allocation, failed members (``failed``,
+    (B,), updated in place) put back to the chunk's start."""
+    from . import runner
+
+    return runner.snapshot_stepper(
+        model, params, steps_per_series=sps, series_per_snap=spp, snap_dt=snap_dt, n_snap=n_snap, batched=True,
+        fit=False, max_replays=7, fn=lambda n: sharded_chunk_fn(model, sps, spp, n, mesh),
+        codes=lambda e: _allgather(_local(e)), reallocate=lambda s, p, w: _reallocate(model, s, p, w, mesh),
+        failed=failed, restore=lambda new, old, m: _restore(model, new, old, m, mesh))
 
 
 class _BatchObserver:

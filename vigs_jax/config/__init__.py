@@ -46,7 +46,8 @@ from __future__ import annotations
 from .checks import collision_time_limit, fluid_cell_size, hertz_collision_time, validate, validate_fluid
 from .core import Config, from_dict
 from .keys import PARAM_KEYS, param_field
-from .loader import CONFIG_DIR, Loader, from_yaml_text, load, parse_yaml, read_yaml
+from .entry import from_yaml_text, load
+from .loader import CONFIG_DIR, Loader, parse_yaml, read_yaml
 from .preset import PRESET_DIR, apply_preset, presets
 from .schema import DEFAULT_KEYS
 from .schema import (Container, Fluid, Initial, Material, Neighbor, Output, Particles, SceneSection, Sections,

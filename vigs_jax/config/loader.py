@@ -77,27 +77,3 @@ def read_yaml(path: str | Path, what: str = "config file", bundled: bool = True)
     except (OSError, UnicodeDecodeError) as e:
         raise ConfigError(f"{what} {p} cannot be read: {e}") from None
     return parse_yaml(text, str(p))
-
-
-def load(path: str | Path, overrides: dict | None = None, preset: str | None = None):
-    """Load a YAML scene; a bare name (e.g. 'demo') is looked up in the bundled configs.
-
-    ``preset`` (a name in configs/presets/) applies an accuracy preset on top of the
-    file; ``overrides`` apply last.
-    """
-    from .core import from_dict
-    from .preset import apply_preset, deep_update
-
-    user: dict[str, Any] = read_yaml(path)
-    if preset:
-        user = apply_preset(user, preset)
-    if overrides:
-        user = deep_update(user, overrides)
-    return from_dict(user)
-
-
-def from_yaml_text(text: str, source: str = "stored config"):
-    """The validated Config of YAML text, e.g. a run file's ``attrs['config']``."""
-    from .core import from_dict
-
-    return from_dict(parse_yaml(text, source))

@@ -106,23 +106,6 @@ def remap_history(old_idx, new_idx, n_total: int, arrays):
     return jax.tree_util.tree_map(take, arrays)
 
 
-def update(spec: ListSpec, nbr_fns, nbr, pos, history):
-    """Rebuild the list if the skin requires it, carrying the history across.
-
-    Args:
-      nbr: jax-md NeighborList; pos: (n_total, 3) positions of all spheres [m].
-      history: pytree of per-slot arrays aligned with ``nbr.idx``.
-    Returns:
-      (nbr, history) — unchanged unless a rebuild happened.
-    """
-    def rebuild(args):
-        nbr, history = args
-        new = nbr_fns.update(to_box(spec, pos), nbr)
-        return new, remap_history(nbr.idx, new.idx, spec.n_total, history)
-
-    return jax.lax.cond(needs_rebuild(spec, nbr, pos), rebuild, lambda a: a, (nbr, history))
-
-
 def force_rebuild(spec: ListSpec, nbr_fns, nbr, pos, history):
     """Unconditional rebuild (tests, restarts): jax-md is asked with a stale reference."""
     stale = nbr.set(reference_position=jnp.full_like(nbr.reference_position, -1e3))

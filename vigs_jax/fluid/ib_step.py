@@ -36,7 +36,7 @@ from .pressure import poisson_solver, project
 
 @dataclasses.dataclass
 class Hydro:
-    """Fluid and coupling state of an immersed scene (a pytree in State.hydro).
+    """Fluid and coupling state of an immersed scene (a pytree: CoupledState.fluid, models/coupled.py).
 
     u: 3 face arrays of the grid shape, fluid velocity [m/s] (MAC, fluid/grid.py).
     p: (nx, ny, nz) kinematic pressure without the hydrostatic part [m^2/s^2].
