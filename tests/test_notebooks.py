@@ -1,4 +1,10 @@
-"""notebooks/paper_figures.ipynb runs end to end on a tiny configuration (as in Colab, minus the size)."""
+"""The notebooks run end to end on tiny configurations (as in Colab, minus the size).
+
+Each test executes a copy of the notebook in a temporary folder with ``VIGS_NOTEBOOK_TINY=1``
+and checks what it computed, not only that no cell failed. The kernel inherits this
+process's environment (PYTHONPATH included), and each notebook's install cell does nothing
+when vigs_jax is already importable.
+"""
 import shutil
 from pathlib import Path
 
@@ -44,5 +50,34 @@ def test_sweeps_and_gradients_notebook_executes(tmp_path, monkeypatch):
     rows = (work / "nb_sweep.csv").read_text().strip().splitlines()
     assert len(rows) == 5 and all(r.endswith('"done"') for r in rows[1:])
     check = json.loads((work / "nb_gradient.json").read_text())
-    for k in ("amplitude", "restitution"):
+    for k in ("vibration.amplitude", "material.restitution"):
         assert check[k]["rel_diff"] < 0.01 and abs(check[k]["reverse"]) > 0
+
+
+def test_quickstart_notebook_executes(tmp_path, monkeypatch):
+    """The demo bed, tiny: a positive E_TK series, a figure and a summary with its keys."""
+    import json
+    import math
+
+    nbformat = pytest.importorskip("nbformat")
+    nbclient = pytest.importorskip("nbclient")
+    src = NB.parent / "quickstart.ipynb"
+    work = tmp_path / "notebooks"
+    work.mkdir()
+    shutil.copy(src, work / src.name)
+    monkeypatch.setenv("VIGS_NOTEBOOK_TINY", "1")
+    nb = nbformat.read(work / src.name, as_version=4)
+    nbclient.NotebookClient(nb, timeout=900, kernel_name="python3",
+                            resources={"metadata": {"path": str(work)}}).execute()
+    outputs = [o for c in nb.cells if c.cell_type == "code" for o in c.get("outputs", [])]
+    assert not [o for o in outputs if o.get("output_type") == "error"]
+    assert (work / "quickstart_etk.png").stat().st_size > 1000
+    out = json.loads((work / "quickstart_summary.json").read_text())
+    # 0.06 s of series at 1e-4 s, all positive: the bed moves from the first interval on
+    assert out["n_samples"] >= 500 and out["etk_min_J"] > 0 and out["etk_max_J"] > out["etk_min_J"]
+    s = out["summary"]
+    for k in ("window_s", "n_cycles", "etk_norm_cycle_mean", "etk_norm_cycle_std", "dominant_frequency_hz",
+              "height_above_layer_d"):
+        assert k in s, k
+    assert s["n_cycles"] >= 1 and math.isfinite(s["etk_norm_cycle_mean"]) and s["etk_norm_cycle_mean"] > 0
+    assert s["height_above_layer_d"]["max"] > s["height_above_layer_d"]["mean"] > 0

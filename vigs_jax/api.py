@@ -58,24 +58,51 @@ def run_sweep(sweep, out_path, progress: bool = True, mesh=None):
     return _run(sweep, out_path, progress=progress, mesh=mesh)
 
 
+# dotted config keys of the traced parameters -> the Params fields that hold them
+_WRT_FIELDS = {"vibration.amplitude": "amplitude", "vibration.frequency": "frequency",
+               "fluid.density": "fluid_density",
+               "fluid.viscosity": "viscosity", "time.dt": "dt",
+               **{f"material.{k}": k for k in ("restitution", "friction", "rolling_friction", "youngs_modulus",
+                                                "poisson_ratio", "density")}}
+
+
+def _wrt_fields(wrt) -> tuple[tuple, dict]:
+    """(Params field names, {field: the name the caller gave}) for ``wrt`` (dotted keys or fields)."""
+    if isinstance(wrt, str):
+        wrt = (wrt,)
+    fields = tuple(_WRT_FIELDS.get(k, k) for k in wrt)
+    return fields, dict(zip(fields, wrt))
+
+
+def _rename(d, back):
+    return {back.get(k, k): v for k, v in d.items()} if isinstance(d, dict) else d
+
+
 def sensitivity(model, state, params, wrt=("vibration.amplitude",), observable: str = "etk", n_steps: int = 1000,
                 **kw):
     """d(time-averaged observable)/d(parameters) over ``n_steps`` steps from ``state``.
 
-    ``wrt``: dotted config keys (``vibration.amplitude``, ``material.restitution``, ...).
+    ``wrt``: dotted config keys (``vibration.amplitude``, ``material.restitution``,
+    ``fluid.viscosity``, ...; a bare Params field name also works). The result's
+    ``grad`` is keyed by the names as given.
     See :func:`vigs_jax.sensitivity.sensitivity` for the modes and checkpointing.
     """
     from .sensitivity import sensitivity as _sens
 
-    return _sens(model, state, params, wrt=wrt, observable=observable, n_steps=n_steps, **kw)
+    fields, back = _wrt_fields(wrt)
+    res = _sens(model, state, params, wrt=fields, observable=observable, n_steps=n_steps, **kw)
+    return res._replace(grad=_rename(res.grad, back))
 
 
 def ensemble_sensitivity(model, states, params, wrt=("vibration.amplitude",), observable: str = "etk",
                          n_steps: int = 1000, **kw):
-    """The mean and standard error of short-horizon sensitivities from a batch of states."""
+    """The mean and standard error of short-horizon sensitivities from a batch of states
+    (``wrt`` as in :func:`sensitivity`; 'mean', 'stderr' and 'samples' keyed by those names)."""
     from .sensitivity import ensemble_sensitivity as _ens
 
-    return _ens(model, states, params, wrt=wrt, observable=observable, n_steps=n_steps, **kw)
+    fields, back = _wrt_fields(wrt)
+    out = _ens(model, states, params, wrt=fields, observable=observable, n_steps=n_steps, **kw)
+    return {k: _rename(v, back) if k in ("mean", "stderr", "samples") else v for k, v in out.items()}
 
 
 def time_average(model, observable, n_steps: int, checkpoint_every=None):
