@@ -59,25 +59,6 @@ def run_sweep(sweep, out_path, progress: bool = True, mesh=None):
 
 
 # dotted config keys of the traced parameters -> the Params fields that hold them
-_WRT_FIELDS = {"vibration.amplitude": "amplitude", "vibration.frequency": "frequency",
-               "fluid.density": "fluid_density",
-               "fluid.viscosity": "viscosity", "time.dt": "dt",
-               **{f"material.{k}": k for k in ("restitution", "friction", "rolling_friction", "youngs_modulus",
-                                                "poisson_ratio", "density")}}
-
-
-def _wrt_fields(wrt) -> tuple[tuple, dict]:
-    """(Params field names, {field: the name the caller gave}) for ``wrt`` (dotted keys or fields)."""
-    if isinstance(wrt, str):
-        wrt = (wrt,)
-    fields = tuple(_WRT_FIELDS.get(k, k) for k in wrt)
-    return fields, dict(zip(fields, wrt))
-
-
-def _rename(d, back):
-    return {back.get(k, k): v for k, v in d.items()} if isinstance(d, dict) else d
-
-
 def sensitivity(model, state, params, wrt=("vibration.amplitude",), observable: str = "etk", n_steps: int = 1000,
                 **kw):
     """d(time-averaged observable)/d(parameters) over ``n_steps`` steps from ``state``.
@@ -89,9 +70,7 @@ def sensitivity(model, state, params, wrt=("vibration.amplitude",), observable: 
     """
     from .sensitivity import sensitivity as _sens
 
-    fields, back = _wrt_fields(wrt)
-    res = _sens(model, state, params, wrt=fields, observable=observable, n_steps=n_steps, **kw)
-    return res._replace(grad=_rename(res.grad, back))
+    return _sens(model, state, params, wrt=wrt, observable=observable, n_steps=n_steps, **kw)
 
 
 def ensemble_sensitivity(model, states, params, wrt=("vibration.amplitude",), observable: str = "etk",
@@ -100,9 +79,7 @@ def ensemble_sensitivity(model, states, params, wrt=("vibration.amplitude",), ob
     (``wrt`` as in :func:`sensitivity`; 'mean', 'stderr' and 'samples' keyed by those names)."""
     from .sensitivity import ensemble_sensitivity as _ens
 
-    fields, back = _wrt_fields(wrt)
-    out = _ens(model, states, params, wrt=fields, observable=observable, n_steps=n_steps, **kw)
-    return {k: _rename(v, back) if k in ("mean", "stderr", "samples") else v for k, v in out.items()}
+    return _ens(model, states, params, wrt=wrt, observable=observable, n_steps=n_steps, **kw)
 
 
 def time_average(model, observable, n_steps: int, checkpoint_every=None):

@@ -161,6 +161,11 @@ def run(cfg: NatConvConfig, out=None, progress: bool = True) -> dict:
         row = (t_new, float(r_t) * r_t_scale, float(r_u) * r_u_scale, q["bottom"], q["top"], float(um), float(dt))
         return runner.Chunk(g, t_new, row, np.zeros(1, np.int64), 0)
 
+    from .progress import progress_bar
+
+    bar = progress_bar(s.max_time, label="natconv t", enabled=progress)
+    bar.update(0.0)
+
     class _Record(runner.Observer):
         def on_chunk(self, ch, t_prev):
             if ch.record is None:
@@ -171,10 +176,11 @@ def run(cfg: NatConvConfig, out=None, progress: bool = True) -> dict:
             info["umax"] = row[5]
             if writer is not None:
                 writer.check(row, ch.state, grid)
-            if progress:
-                print(f"natconv: t = {row[0]:9.4g} s ({row[0] / nums['thermal_time_s']:.3f} H^2/kappa), "
-                      f"r_T = {row[1]:.2e}, r_u = {row[2]:.2e}, |u|max = {row[5]:.3e} m/s, "
-                      f"Q_bottom = {row[3]:.4g} K m, Q_top = {row[4]:.4g} K m", flush=True)
+            bar.update(row[0], note=f"{row[0] / nums['thermal_time_s']:.3f} H^2/kappa, r_T {row[1]:.2e}, "
+                                    f"r_u {row[2]:.2e}, |u|max {row[5]:.3e} m/s, Q_bottom {row[3]:.4g} K m")
+
+        def close(self, status):
+            bar.close()
 
     def finished(ch):
         if ch.record is None:

@@ -7,7 +7,6 @@ saved (``vigs pack``) and reused through ``initial.packing``.
 """
 from __future__ import annotations
 
-import sys
 import warnings
 
 import jax.numpy as jnp
@@ -24,20 +23,20 @@ def insertion_floor(scene) -> float:
 
 
 class _SettleProgress:
-    """One stderr line per settling check (E_TK/N against the target)."""
+    """The settling bar: simulated time against settle_max_time, E_TK/N as the note."""
 
-    def __init__(self, target: float, enabled: bool):
-        self.target, self.enabled = target, enabled
+    def __init__(self, cfg, enabled: bool):
+        from .progress import progress_bar
+
+        self.bar = progress_bar(cfg.run.settle_max_time, label="settle", enabled=enabled)
+        self.bar.update(0.0)
+        self.target = cfg.run.settle_ke
 
     def on_chunk(self, chunk, t0):
-        if self.enabled:
-            sys.stderr.write(f"\rsettling: t = {chunk.t:.3f} s, E_TK/N = {chunk.record:.3e} J "
-                             f"(target {self.target:.1e})   ")
-            sys.stderr.flush()
+        self.bar.update(chunk.t, note=f"E_TK/N {chunk.record:.2e} J (target {self.target:.1e})")
 
     def close(self, status):
-        if self.enabled:
-            sys.stderr.write("\n")
+        self.bar.close()
 
 
 def settle(cfg, dem, params, state, progress: bool = True):
@@ -69,7 +68,7 @@ def settle(cfg, dem, params, state, progress: bool = True):
         return ch.record < cfg.run.settle_ke
 
     state, t, _ = runner.drive(step, state, 0.0, lambda t: t >= cfg.run.settle_max_time,
-                               [_SettleProgress(cfg.run.settle_ke, progress)], stop_when=settled_now)
+                               [_SettleProgress(cfg, progress)], stop_when=settled_now)
     ke = last["ke"]
     settled = ke < cfg.run.settle_ke
     if not settled:

@@ -9,43 +9,15 @@ the setting to change.
 """
 from __future__ import annotations
 
-import sys
 import time
 from typing import Callable
 
 import numpy as np
 
 from . import runner
+from .progress import progress_bar
 from .errors import SimulationError  # noqa: F401  (re-exported: vigs_jax.run.SimulationError)
 from .runner import Observer, RunResult, advance, chunk_body, chunk_fn  # noqa: F401  (re-exported)
-
-
-class Progress:
-    """A one-line progress bar on stderr: simulated time, wall time and ETA."""
-
-    def __init__(self, total: float, enabled: bool = True, label: str = "t"):
-        self.total, self.enabled, self.label = total, enabled and total > 0, label
-        self.t0 = time.perf_counter()
-        self.start_sim: float | None = None
-
-    def update(self, t_sim: float, note: str = "") -> None:
-        if not self.enabled:
-            return
-        if self.start_sim is None:
-            self.start_sim, self.t0 = t_sim, time.perf_counter()
-            return
-        el = time.perf_counter() - self.t0
-        done = max(t_sim - self.start_sim, 1e-12)
-        eta = el / done * max(self.total - t_sim, 0.0)
-        frac = min(t_sim / self.total, 1.0)
-        bar = "#" * int(30 * frac)
-        sys.stderr.write(f"\r[{bar:<30}] {self.label}={t_sim:.4f}/{self.total:.4f} s  "
-                         f"wall {el:6.1f} s  ETA {eta:6.1f} s {note}   ")
-        sys.stderr.flush()
-
-    def close(self) -> None:
-        if self.enabled:
-            sys.stderr.write("\n")
 
 
 class ProgressObserver(Observer):
@@ -145,7 +117,7 @@ def simulate(cfg, out_path=None, state=None, t0: float = 0.0, dem=None, writer=N
 
         step = runner.snapshot_stepper(model, params, steps_per_series=sps, series_per_snap=spp, snap_dt=snap_dt,
                                        n_snap=n_snap)
-        bar = ProgressObserver(Progress(end, progress), t0)
+        bar = ProgressObserver(progress_bar(end, label="t", enabled=progress), t0)
         obs = [WriterObserver(writer, model, params, sps, dt, spf, done0, on_chunk), bar]
         state, t, _ = runner.drive(step, state, t0, lambda t: int(round(t / snap_dt)) >= n_total, obs)
     finally:

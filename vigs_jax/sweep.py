@@ -139,7 +139,8 @@ def run_sweep(sweep: Sweep, out_path, progress: bool = True, mesh=None) -> Sweep
     from . import runner
     from .models import build
     from .packing import initial_state
-    from .run import Progress, ProgressObserver
+    from .progress import progress_bar
+    from .run import ProgressObserver
 
     mesh = mesh or case_mesh()
     n_dev = mesh.devices.size
@@ -176,7 +177,8 @@ def run_sweep(sweep: Sweep, out_path, progress: bool = True, mesh=None) -> Sweep
                 writer.set_status(status)
             step = batch_stepper(model, params, sps, spp, snap_dt,
                                  lambda t: min(k, n_total - int(round(t / snap_dt))), mesh, failed)
-            bar = Progress(cfg0.run.duration, progress, label=f"batch {b0 // B + 1}/{-(-sweep.n_cases // B)} t")
+            bar = progress_bar(cfg0.run.duration, label=f"batch {b0 // B + 1}/{-(-sweep.n_cases // B)}",
+                               enabled=progress)
             obs = _BatchObserver(sweep, idx, real, failed, status, writer, acc, sps * dt)
             runner.drive(step, state, 0.0, lambda t: int(round(t / snap_dt)) >= n_total,
                          [obs, ProgressObserver(bar, 0.0)], policy="mask")

@@ -84,13 +84,17 @@ def _nested(key: str, value) -> dict:
 
 
 def load_sweep(source) -> Sweep:
-    """Parse and validate a sweep (path or mapping); every case is a validated config.
+    """Parse and validate a sweep (path, bundled name such as 'sweep_demo', or mapping);
+    every case is a validated config.
 
     Touches no jax backend (so precision and ``jax.distributed`` can be set after).
     """
     if isinstance(source, (str, Path)):
-        spec = read_yaml(source, "sweep file", bundled=False)   # names file, line, column on bad YAML
-        base_dir = Path(source).resolve().parent
+        p = Path(source)
+        if not p.exists() and not p.suffix and (CONFIG_DIR / f"{source}.yaml").exists():
+            p = CONFIG_DIR / f"{source}.yaml"   # a bundled sweep by name, e.g. 'sweep_demo'
+        spec = read_yaml(p, "sweep file", bundled=False)   # names file, line, column on bad YAML
+        base_dir = p.resolve().parent
     else:
         spec, base_dir = copy.deepcopy(source), Path.cwd()
     if not isinstance(spec, dict):
