@@ -325,71 +325,9 @@ def convection(res: dict, y_min: float = 0.0) -> dict:
     return out
 
 
-class _Writer:
-    """The natural-convection HDF5 file: /history appended and /fields rewritten per check."""
-
-    def __init__(self, path, cfg, grid, nums):
-        import h5py
-
-        from .io import _appendable
-
-        self.t_top = cfg["temperature"]["top"]
-        self.f = h5py.File(str(path), "w")
-        self.f.attrs.update(format=FORMAT, created=datetime.datetime.now().isoformat(timespec="seconds"),
-                            config=yaml.safe_dump(cfg, sort_keys=False), status="running")
-        g = self.f.create_group("grid")
-        g.attrs.update(shape=grid.shape, dx=grid.dx, origin=grid.origin)
-        for k, v in nums.items():
-            self.f.attrs[k] = v
-        h = self.f.create_group("history")
-        self.cols = (("time", "s"), ("residual_T", "1"), ("residual_u", "1"), ("heat_bottom", "K m"),
-                     ("heat_top", "K m"), ("u_max", "m/s"), ("dt", "s"))
-        self.ds = [_appendable(h, n, (), "f8", u, chunk_t=64) for n, u in self.cols]
-        self.f.flush()
-
-    def check(self, row, flow, grid):
-        from .fluid.grid import to_centers
-        from .io import _append
-
-        for ds, v in zip(self.ds, row):
-            _append(ds, [v])
-        fields = {"temperature": (np.asarray(flow.T) + self.t_top, "K"),
-                  "velocity": (np.asarray(to_centers(flow.u, grid)), "m/s"),
-                  "pressure": (np.asarray(flow.p), "m^2/s^2")}
-        grp = self.f.require_group("fields")
-        for name, (a, units) in fields.items():
-            if name in grp:
-                grp[name][...] = a
-            else:
-                grp.create_dataset(name, data=a).attrs["units"] = units
-        self.f.flush()
-
-    def close(self, summary):
-        for k, v in summary.items():
-            if isinstance(v, (int, float, str, bool)):
-                self.f.attrs[k] = v
-        self.f.close()
-
-
-def read(path) -> dict:
-    """A natural-convection file back as the dict :func:`plane_fields` and :func:`convection` take."""
-    import h5py
-
-    from .fluid.grid import Grid
-    from .fluid.ib import cylinder_wall_fraction
-
-    with h5py.File(str(path), "r") as f:
-        if f.attrs.get("format") != FORMAT:
-            raise ValueError(f"{path}: not a natural-convection file (format {f.attrs.get('format')!r})")
-        cfg = yaml.safe_load(f.attrs["config"])
-        g = f["grid"].attrs
-        grid = Grid(tuple(int(x) for x in g["shape"]), float(g["dx"]), origin=tuple(float(x) for x in g["origin"]))
-        res = {k: (v.item() if hasattr(v, "item") else v) for k, v in f.attrs.items() if k != "config"}
-        res.update(cfg=cfg, grid=grid, velocity_centres=f["fields/velocity"][()],
-                   temperature=f["fields/temperature"][()],
-                   history={k: f["history"][k][()] for k in f["history"]})
-    res["solid"] = cylinder_wall_fraction(grid, cfg["container"]["radius"], axis=1)
-    return res
+# The file's writer and reader live in the output package (one schema for all files).
+from .outputs.natconv_file import NatconvWriter as _Writer  # noqa: E402
+from .outputs.natconv_file import read_natconv as read  # noqa: E402
 
 
 __all__ = ["convection", "from_dict", "load", "numbers", "plane_fields", "read", "run"]

@@ -1,0 +1,96 @@
+"""The natural-convection file (vigs_jax.natconv): convergence history and final fields.
+
+Layout (units from :mod:`vigs_jax.outputs.schema` NATCONV_*)::
+
+    /vigs_jax              attrs: format "vigs_jax-natconv", version, created, config (YAML),
+                           status, the case numbers (Ra, Pr, dT, ...) and, at close, the summary
+    /vigs_jax/grid         attrs: shape, dx [m], origin [m]
+    /observables/<q>/{value (K,), step (K,), time (K,) [s]}   one row per convergence check:
+                           residual_T, residual_u, heat_bottom, heat_top, u_max, dt
+    /fields/<q>/value      the latest fields, rewritten at each check (attr time [s]):
+                           temperature (nx, ny, nz) K, velocity (nx, ny, nz, 3) m/s at cell
+                           centres, pressure (nx, ny, nz) m^2/s^2
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from . import h5
+from .schema import NATCONV_FIELDS, NATCONV_FORMAT, NATCONV_HISTORY, VERSION
+
+
+class NatconvWriter:
+    """/observables appended and /fields rewritten per convergence check; flushed each time."""
+
+    def __init__(self, path, cfg, grid, nums):
+        import yaml
+
+        self.t_top = cfg["temperature"]["top"]
+        self.f = h5.h5py_file(path, "w")
+        m = h5.write_root(self.f, NATCONV_FORMAT, VERSION, yaml.safe_dump(cfg, sort_keys=False), status="running")
+        g = m.create_group("grid")
+        g.attrs.update(shape=grid.shape, dx=grid.dx, origin=grid.origin)
+        for k, v in nums.items():
+            m.attrs[k] = v
+        o = self.f.create_group("observables")
+        self.cols = tuple(NATCONV_HISTORY)          # row order of check(): time first
+        self.k = 0
+        clock = h5.element(o, "residual_T", (), "f8", NATCONV_HISTORY["residual_T"][0],
+                           NATCONV_HISTORY["residual_T"][1], chunk_t=64)
+        for name in self.cols[2:]:
+            unit, desc = NATCONV_HISTORY[name]
+            h5.element(o, name, (), "f8", unit, desc, chunk_t=64, clock=clock)
+        self.f.flush()
+
+    def check(self, row, flow, grid):
+        """row: values in NATCONV_HISTORY order (time [s] first); flow: the natconv state."""
+        from ..fluid.grid import to_centers
+
+        o = self.f["observables"]
+        h5.append(o["residual_T/time"], [row[0]])
+        h5.append(o["residual_T/step"], [self.k])    # the check number
+        self.k += 1
+        for name, v in zip(self.cols[1:], row[1:]):
+            h5.append(o[f"{name}/value"], [v])
+        fields = {"temperature": np.asarray(flow.T) + self.t_top,
+                  "velocity": np.asarray(to_centers(flow.u, grid)), "pressure": np.asarray(flow.p)}
+        grp = self.f.require_group("fields")
+        for name, a in fields.items():
+            path = f"{name}/value"
+            if path in grp:
+                grp[path][...] = a
+            else:
+                ds = grp.create_dataset(path, data=a)
+                ds.attrs["unit"], ds.attrs["description"] = NATCONV_FIELDS[name]
+            grp[name].attrs["time"] = float(row[0])
+        self.f.flush()
+
+    def close(self, summary):
+        for k, v in summary.items():
+            if isinstance(v, (int, float, str, bool)):
+                self.f["vigs_jax"].attrs[k] = v
+        self.f.close()
+
+
+def read_natconv(path) -> dict:
+    """A natural-convection file back as the dict natconv.plane_fields and natconv.convection take."""
+    import yaml
+
+    from ..fluid.grid import Grid
+    from ..fluid.ib import cylinder_wall_fraction
+
+    with h5.open_checked(path, NATCONV_FORMAT, VERSION, "vigs_jax natural-convection file") as f:
+        h5.require(f, ["vigs_jax/grid", "observables/residual_T", "fields/temperature/value",
+                       "fields/velocity/value"], "natural-convection file (no convergence check written)")
+        m = f["vigs_jax"]
+        cfg = yaml.safe_load(m.attrs["config"])
+        g = m["grid"].attrs
+        grid = Grid(tuple(int(x) for x in g["shape"]), float(g["dx"]), origin=tuple(float(x) for x in g["origin"]))
+        res = {k: (v.item() if hasattr(v, "item") else v) for k, v in m.attrs.items() if k != "config"}
+        o = f["observables"]
+        hist = {"time": o["residual_T/time"][()]}
+        hist.update({k: o[f"{k}/value"][()] for k in NATCONV_HISTORY if k != "time"})
+        res.update(cfg=cfg, grid=grid, velocity_centres=f["fields/velocity/value"][()],
+                   temperature=f["fields/temperature/value"][()], history=hist)
+    res["solid"] = cylinder_wall_fraction(grid, cfg["container"]["radius"], axis=1)
+    return res

@@ -1,0 +1,202 @@
+"""The run file writer (layout: :mod:`vigs_jax.outputs`), its checkpoint and truncation.
+
+Every time-dependent element is appended chunk by chunk and the file is flushed
+once per chunk, so after an exception or Ctrl-C it holds every complete chunk.
+"""
+from __future__ import annotations
+
+import h5py
+import numpy as np
+
+from . import h5
+from .checkpoint import load_state, save_state
+from .schema import (DRY_PARTICLES, DRY_SERIES, FIELDS, FLUID_PARTICLES, FLUID_SERIES, FORMAT, OBSERVABLES,
+                     PARTICLES, VERSION, by_key)
+from .xdmf import append_xdmf, write_xdmf
+
+P, O, M = "particles/spheres", "observables", "vigs_jax"
+# The datasets holding each clock (H5MD step/time, hard-linked into every element).
+SNAP_CLOCK, SERIES_CLOCK, FIELD_CLOCK = f"{P}/position", f"{O}/kinetic_energy", "fields/velocity"
+# Transitional: paths of the version-1 layout that run.py still indexes through
+# ``writer.f`` (``writer.f["particles/time"]`` in simulate/restart/_truncate).
+# Remove once run.py uses ``writer.n_snapshots`` and ``truncate_after``.
+_LEGACY = {"particles/time": f"{SNAP_CLOCK}/time", "fields/time": f"{FIELD_CLOCK}/time"}
+
+
+class _File(h5py.File):
+    def __getitem__(self, name):
+        return super().__getitem__(_LEGACY.get(name, name))
+
+
+class RunWriter:
+    """Append-only writer of one run file.
+
+    Args:
+      path: file to create (mode "w") or to append to (mode "a", a restart).
+      cfg: the run's :class:`~vigs_jax.config.Config` (stored as YAML; dt for H5MD steps).
+      dem: the model (scene sizes, wall sites, and ``grid`` for an immersed scene).
+    Attributes: ``path``, ``f`` (the open h5py.File), ``n_snapshots``.
+    """
+
+    def __init__(self, path, cfg, dem, mode="w"):
+        self.path = str(path)
+        self.dt = float(cfg.raw["time"]["dt"])  # nominal step: H5MD ``step`` = round(t / dt)
+        if mode == "w":
+            self.f = _File(self.path, "w")
+            self._create(cfg, dem)
+        else:
+            h5.open_checked(self.path, FORMAT, VERSION, "vigs_jax run file").close()
+            self.f = _File(self.path, mode)
+            self.particles = [q for q in PARTICLES if f"{P}/{q}" in self.f]
+            self.series = [q for q in OBSERVABLES if q != "wall_displacement" and f"{O}/{q}" in self.f]
+        self._xdmf_checked = False
+
+    def _create(self, cfg, dem):
+        from ..dem.model import COUNT_COLUMNS, sphere_mass
+
+        f = self.f
+        h5.write_root(f, FORMAT, VERSION, cfg.to_yaml())
+        st = f.create_group(f"{M}/static")
+        st.create_dataset("wall_sites", data=dem.wall_sites).attrs["unit"] = "m"
+        r = st.create_dataset("radius", data=dem.scene.radius)
+        r.attrs["unit"], r.attrs["mass"] = "m", float(sphere_mass(float(cfg.params.density), dem.scene.radius))
+        n, fdt = dem.scene.n_particles, np.dtype(dem.scene.dtype)
+        grid = getattr(dem, "grid", None)
+        sp = f.create_group(P)
+        box = sp.create_group("box")  # the container's bounding box, open (no periodic images)
+        box.attrs["dimension"] = 3
+        box.attrs["boundary"] = np.array([b"none"] * 3)
+        R, H = float(dem.scene.cyl_radius), float(dem.scene.cyl_height)
+        box.create_dataset("edges", data=np.array([2 * R, H, 2 * R])).attrs["unit"] = "m"
+        box.create_dataset("offset", data=np.array([-R, 0.0, -R])).attrs["unit"] = "m"
+        self.particles = list(DRY_PARTICLES) + (list(FLUID_PARTICLES) if grid else [])
+        self.series = list(DRY_SERIES) + (list(FLUID_SERIES) if grid else [])
+        clock = None
+        for name in self.particles:
+            q = PARTICLES[name]
+            g = h5.element(sp, name, (n, 3), fdt, q.unit, q.description, chunk_t=4, clock=clock)
+            clock = clock or g
+        o = f.create_group(O)
+        q = OBSERVABLES["wall_displacement"]
+        h5.element(o, q.name, (), "f8", q.unit, q.description, clock=clock)
+        sclock = None
+        for name in self.series:
+            q = OBSERVABLES[name]
+            tail, dt = ((len(COUNT_COLUMNS),), "i4") if name == "new_contacts" else ((), "f8")
+            g = h5.element(o, name, tail, dt, q.unit, q.description, chunk_t=1024, clock=sclock)
+            sclock = sclock or g
+        o["new_contacts/value"].attrs["columns"] = ",".join(COUNT_COLUMNS)
+        if grid is not None:
+            b = st.create_dataset("buoyancy", data=np.asarray(dem.buoyancy(cfg.params, np.float64)))
+            b.attrs["unit"] = "N"
+            gg = st.create_group("grid")  # cell (i,j,k) centred at origin + (i+1/2, j+1/2, k+1/2) dx
+            gg.attrs["shape"], gg.attrs["dx"], gg.attrs["origin"] = grid.shape, grid.dx, grid.origin
+            fg, fclock = f.create_group("fields"), None
+            for name, q in FIELDS.items():
+                tail = tuple(grid.shape[::-1]) + ((3,) if name == "velocity" else ())
+                g = h5.element(fg, name, tail, fdt, q.unit, q.description, chunk_t=1, clock=fclock)
+                fclock = fclock or g
+        f.flush()
+
+    @property
+    def n_snapshots(self) -> int:
+        return self.f[f"{SNAP_CLOCK}/time"].shape[0]
+
+    def _clock(self, base, times):
+        times = np.asarray(times, np.float64)
+        h5.append(self.f[f"{base}/time"], times)
+        h5.append(self.f[f"{base}/step"], np.rint(times / self.dt).astype(np.int64))
+
+    def write_initial(self, pos):
+        """The settled packing (N, 3) [m] at t = 0."""
+        g = self.f.require_group(f"{M}/initial")
+        if "position" in g:
+            del g["position"]
+        g.create_dataset("position", data=np.asarray(pos)).attrs["unit"] = "m"
+        self.f.flush()
+
+    def append_snapshots(self, times, wall_y, snaps: dict):
+        """times (T,) [s], wall_y (T,) [m], snaps {key: (T, N, 3)} by internal key (pos, vel, ...)."""
+        keys = {q.name: k for k, q in by_key("particles").items()}
+        self._clock(SNAP_CLOCK, times)
+        for name in self.particles:
+            h5.append(self.f[f"{P}/{name}/value"], snaps[keys[name]])
+        h5.append(self.f[f"{O}/wall_displacement/value"], wall_y)
+
+    def append_series(self, times, series: dict):
+        """times (S,) [s], series {key: (S, ...)} by internal key (ke, ke_rot, counts, ...)."""
+        keys = {q.name: k for k, q in by_key("observables").items()}
+        self._clock(SERIES_CLOCK, times)
+        for name in self.series:
+            h5.append(self.f[f"{O}/{name}/value"], series[keys[name]])
+
+    def append_fields(self, t, fields: dict):
+        """One fluid-field snapshot at t [s]: fields {name: (nx, ny, nz[, 3])}; appends to the XDMF."""
+        self._clock(FIELD_CLOCK, [t])
+        for name in FIELDS:
+            a = np.asarray(fields[name])
+            h5.append(self.f[f"fields/{name}/value"], np.swapaxes(a, 0, 2)[None])  # (x, y, z) -> (z, y, x)
+        self.f.flush()
+        append_xdmf(self.path, self.f, check=not self._xdmf_checked)
+        self._xdmf_checked = True
+
+    def write_checkpoint(self, state, t):
+        """Replace /vigs_jax/checkpoint with the pytree ``state`` at t [s]; flushes the file."""
+        m = self.f[M]
+        if "checkpoint" in m:
+            del m["checkpoint"]
+        save_state(m.create_group("checkpoint"), state, t)
+        self.f.flush()
+
+    def flush(self):
+        self.f.flush()
+
+    def close(self):
+        if self.f.id.valid:
+            self.f.flush()
+            self.f.close()
+
+
+def truncate_after(writer_or_file, t0: float) -> None:
+    """Drop every row written after t0 [s] (a crash between an append and the checkpoint).
+
+    ``writer_or_file``: a RunWriter or an h5py.File open for writing. Call it on
+    restart after :func:`load_checkpoint`: ``truncate_after(writer, t0)``.
+    """
+    f = getattr(writer_or_file, "f", writer_or_file)
+    for clock, group in ((SNAP_CLOCK, P), (SNAP_CLOCK, f"{O}/wall_displacement"),
+                         (SERIES_CLOCK, O), (FIELD_CLOCK, "fields")):
+        if clock not in f:
+            continue
+        t = f[f"{clock}/time"][()]
+        keep = int(np.searchsorted(t, t0 + 1e-12))
+        if group == O:  # the series clock's elements only, not wall_displacement (snapshot clock)
+            for name in f[O]:
+                if name != "wall_displacement":
+                    h5.resize_all(f[f"{O}/{name}"], keep)
+        else:
+            h5.resize_all(f[group], keep)
+    if "fields" in f:
+        write_xdmf(f.filename, f)
+    f.flush()
+
+
+def read_config_yaml(path) -> str:
+    """The config YAML stored in a run file."""
+    with h5.open_checked(path, FORMAT, VERSION, "vigs_jax run file") as f:
+        return f[M].attrs["config"]
+
+
+def load_checkpoint(path, model, params):
+    """(state, t) restored exactly from the checkpoint of run file ``path``.
+
+    The template is ``model.init_state(initial position, params)`` (the same
+    scene, so the same pytree structure and static functions); every leaf, None
+    leaf and scalar capacity comes from the file.
+    """
+    import jax.numpy as jnp
+
+    with h5.open_checked(path, FORMAT, VERSION, "vigs_jax run file") as f:
+        h5.require(f, [f"{M}/checkpoint", f"{M}/initial/position"], "run file (no checkpoint to restart from)")
+        template = model.init_state(jnp.asarray(f[f"{M}/initial/position"][()]), params)
+        return load_state(f[f"{M}/checkpoint"], template)
