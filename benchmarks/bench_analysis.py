@@ -30,20 +30,20 @@ def main():
     timed = partial(best_time, repeats=5)
 
     import vigs_jax  # noqa: F401  (XLA flags)
-    import h5py
     import jax
     import jax.numpy as jnp
     import numpy as np
-    import yaml
+
+    from vigs_jax.outputs import open_run
 
     from vigs_jax.analysis import voronoi, vwgi
 
-    with h5py.File(args.run, "r") as f:
-        raw = yaml.safe_load(f.attrs["config"])
+    with open_run(args.run, min_snapshots=8) as run:
+        raw = run.config
         k = args.snapshot
-        pos, vel = f["particles/position"][k], f["particles/velocity"][k]
-        gen = np.concatenate([pos, f["static/wall_sites"][()] + np.array([0, f["particles/wall_y"][k], 0])])
-        batch_pos = f["particles/position"][-8:]
+        pos, vel = run.snapshots("position", k), run.snapshots("velocity", k)
+        gen = np.concatenate([pos, run.static["wall_sites"] + np.array([0, run.snapshots("wall_displacement", k), 0])])
+        batch_pos = run.snapshots("position", slice(-8, None))
     sc = raw["scene"]
     d, R, H = sc["particles"]["diameter"], sc["container"]["radius"], sc["container"]["height"]
     rows = {}

@@ -40,11 +40,10 @@ def run_precision(precision: str, state_file: str | None, batches, steps: int, s
     dem = build(cfg.scene)
     params = jax.tree_util.tree_map(jnp.asarray, cfg.params)
     if state_file:  # the last snapshot of a fluidised run
-        import h5py
-        with h5py.File(state_file, "r") as f:
-            g = f["particles"]
-            state = dem.init_state(g["position"][-1], params, vel=g["velocity"][-1],
-                                   omega=g["angular_velocity"][-1])
+        from vigs_jax.outputs import open_run
+        with open_run(state_file, min_snapshots=1) as run:
+            state = dem.init_state(run.snapshots("position", -1), params, vel=run.snapshots("velocity", -1),
+                                   omega=run.snapshots("angular_velocity", -1))
     else:
         state = simulate(cfg, None, progress=False, duration=0.2).state
     # one chunk, then the buffer sizes the driver would use for this bed

@@ -49,19 +49,20 @@ def test_layout_fields_and_xdmf(immersed):
     cfg, path, res = immersed
     nx, ny, nz = cfg.scene.fluid.shape
     with h5py.File(path, "r") as f:
-        assert f["particles/fluid_force"].shape == f["particles/position"].shape
-        assert f["particles/fluid_force"].attrs["units"] == "N"
-        np.testing.assert_allclose(f["static/buoyancy"][()], [0, 1000 * np.pi / 6 * 1e-6 * 9.81, 0], rtol=1e-12)
-        assert f["fields/velocity"].shape == (3, nz, ny, nx, 3)  # t = 0, 0.01, 0.02; stored z, y, x
+        run = io.RunFile(f)
+        assert run.dataset("fluid_force").shape == run.dataset("position").shape
+        assert run.dataset("fluid_force").attrs["unit"] == "N"
+        np.testing.assert_allclose(run.static["buoyancy"], [0, 1000 * np.pi / 6 * 1e-6 * 9.81, 0], rtol=1e-12)
+        assert f["fields/velocity/value"].shape == (3, nz, ny, nx, 3)  # t = 0, 0.01, 0.02; stored z, y, x
         # read back in (x, y, z) order it equals the state's cell-centred field
         dem = build(cfg.scene)
         want = np.asarray(dem.fields(res.state, jax.tree_util.tree_map(jnp.asarray, cfg.params))["velocity"])
-        np.testing.assert_allclose(io.read_fields(f, 2, 3)["velocity"][0], want, atol=1e-12)
-        np.testing.assert_allclose(f["fields/time"][()], [0.0, 0.01, 0.02], atol=1e-12)
-        a = f["fields/alpha"][-1]
+        np.testing.assert_allclose(run.fields(2, 3)["velocity"][0], want, atol=1e-12)
+        np.testing.assert_allclose(run.field_times, [0.0, 0.01, 0.02], atol=1e-12)
+        a = run.fields(-1)["alpha"][0]
         assert 0.0 <= a.min() and a.max() == 1.0
-        assert f["series/cfl"].shape == f["series/kinetic_energy"].shape
-        names = set(f["fields"])
+        assert run.series("cfl")[1].shape == run.series("kinetic_energy")[1].shape
+        names = {f"{n}/value" for n in f["fields"]}
     root = ET.parse(str(path).replace(".h5", ".xdmf")).getroot()
     items = [d for d in root.iter("DataItem") if d.get("Format") == "HDF"]
     assert len(items) == 3 * 3
@@ -94,9 +95,9 @@ def test_restart_continues_the_same_immersed_trajectory(immersed, tmp_path):
     np.testing.assert_allclose(np.asarray(cont.state.pos), np.asarray(straight.state.pos), atol=1e-12)
     for a, b in zip(cont.state.hydro.u, straight.state.hydro.u):
         np.testing.assert_allclose(np.asarray(a), np.asarray(b), atol=1e-10)
-    with h5py.File(tmp_path / "a.h5") as fa, h5py.File(tmp_path / "b.h5") as fb:
-        assert fb["fields/time"].shape == fa["fields/time"].shape
-        np.testing.assert_allclose(fb["fields/velocity"][-1], fa["fields/velocity"][-1], atol=1e-10)
+    with io.open_run(tmp_path / "a.h5") as fa, io.open_run(tmp_path / "b.h5") as fb:
+        assert fb.field_times.shape == fa.field_times.shape
+        np.testing.assert_allclose(fb.fields(-1)["velocity"], fa.fields(-1)["velocity"], atol=1e-10)
 
 
 def test_cfl_guard_stops_with_time_cause_and_setting(immersed, tmp_path):
@@ -108,8 +109,8 @@ def test_cfl_guard_stops_with_time_cause_and_setting(immersed, tmp_path):
         simulate(c, out, progress=False)
     msg = str(e.value)
     assert "fluid CFL above fluid.max_cfl" in msg and "t = " in msg and "fluid.coupling_interval" in msg
-    with h5py.File(out, "r") as f:  # still a valid file with the initial snapshot
-        assert f["particles/time"].shape[0] >= 1 and f["checkpoint"].attrs["time"] == 0.0
+    with io.open_run(out, min_snapshots=1, checkpoint=True) as run:  # still a valid file with the initial snapshot
+        assert run.checkpoint_time == 0.0
 
 
 def test_vmapped_batch_equals_single_runs(immersed):

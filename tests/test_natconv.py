@@ -89,8 +89,9 @@ def test_cylinder_reaches_steady_mirror_symmetric_rolls(cylinder):
 def test_cylinder_file_reads_back(cylinder):
     cfg, out, res = cylinder
     with h5py.File(out, "r") as f:
-        assert f.attrs["format"] == natconv.FORMAT and f.attrs["status"] == "steady"
-        assert f["history/residual_T"][-1] < 1e-4 and f["fields/temperature"].shape == res["grid"].shape
+        assert f["vigs_jax"].attrs["format"] == natconv.FORMAT and f["vigs_jax"].attrs["status"] == "steady"
+        assert f["observables/residual_T/value"][-1] < 1e-4
+        assert f["fields/temperature/value"].shape == res["grid"].shape
     back = natconv.read(out)
     c0, c1 = natconv.convection(res), natconv.convection(back)
     assert c1["left"]["X"] == c0["left"]["X"] and c1["left"]["A"] == pytest.approx(c0["left"]["A"], rel=1e-12)

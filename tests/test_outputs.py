@@ -203,3 +203,28 @@ def test_bad_inputs_give_one_line_naming_the_file(tmp_path, kind):
     assert str(bad) in msg and "\n" not in msg
     if kind == "v1":
         assert "version 1" in msg and f"version {outputs.VERSION}" in msg
+
+
+def test_every_reader_checks_its_input(tmp_path):
+    from vigs_jax import io, natconv
+    from vigs_jax.cli import main
+    from vigs_jax.sweep import read_summary
+
+    path, cfg = _fake_run(tmp_path)
+    with pytest.raises(ValueError, match=r"r\.h5: format 'vigs_jax-run', not a vigs_jax sweep file"):
+        read_summary(path)
+    with pytest.raises(ValueError, match=r"not a vigs_jax natural-convection file"):
+        natconv.read(path)
+    text = tmp_path / "t.h5"
+    text.write_text("not hdf5")
+    for args in (["info", str(text)], ["summary", str(text)], ["run", "--restart", str(text)]):
+        with pytest.raises(SystemExit, match=r"t\.h5: not a readable HDF5 file"):
+            main(args)
+    with h5py.File(path, "a") as f:
+        del f["vigs_jax/checkpoint"]
+    with pytest.raises(ValueError, match="no checkpoint to restart from"):
+        io.load_checkpoint(path, None, None)
+    with pytest.raises(ValueError, match="no checkpoint"):
+        open_run(path, checkpoint=True)
+    with pytest.raises(ValueError, match="holds 4 snapshot"):
+        open_run(path, min_snapshots=5)

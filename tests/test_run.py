@@ -2,7 +2,6 @@
 import subprocess
 import sys
 
-import h5py
 import numpy as np
 import pytest
 import yaml
@@ -32,27 +31,27 @@ def settled(tmp_path_factory):
 
 def test_layout_units_and_config(settled):
     cfg, path, res = settled
-    with h5py.File(path, "r") as f:
-        assert f.attrs["format"] == io.FORMAT
-        assert yaml.safe_load(f.attrs["config"]) == cfg.raw
+    with io.open_run(path) as run:
+        assert run.meta["format"] == io.FORMAT and run.meta["version"] == io.VERSION
+        assert run.config == cfg.raw
         n_snap = 1 + 16
-        assert f["particles/position"].shape == (n_snap, 30, 3)
-        assert f["particles/time"][-1] == pytest.approx(0.04)
-        np.testing.assert_allclose(np.diff(f["particles/time"][()]), 1 / 400, rtol=1e-9)
+        assert run.dataset("position").shape == (n_snap, 30, 3)
+        t = run.times
+        assert t[-1] == pytest.approx(0.04)
+        np.testing.assert_allclose(np.diff(t), 1 / 400, rtol=1e-9)
         # the layer moves as a sin(2 pi f t), exactly
-        t = f["particles/time"][()]
-        np.testing.assert_allclose(f["particles/wall_y"][()], 0.004 * np.sin(2 * np.pi * 50 * t), atol=1e-12)
-        assert f["series/kinetic_energy"].shape == (160,)
-        assert f["series/new_contacts"].shape == (160, 5)
-        assert f["series/new_contacts"].attrs["columns"].split(",") == list(COUNT_COLUMNS)
+        np.testing.assert_allclose(run.snapshots("wall_displacement"), 0.004 * np.sin(2 * np.pi * 50 * t), atol=1e-12)
+        _, ke = run.series("kinetic_energy")
+        assert ke.shape == (160,)
+        assert run.series("new_contacts")[1].shape == (160, 5)
+        assert run.series_attrs("new_contacts")["columns"].split(",") == list(COUNT_COLUMNS)
         for name in ("position", "velocity", "angular_velocity", "contact_force"):
-            assert f["particles"][name].attrs["units"] in ("m", "m/s", "rad/s", "N")
-            assert f["particles"][name].maxshape[0] is None
-        assert f["series/kinetic_energy"].attrs["units"] == "J"
-        assert f["checkpoint"].attrs["time"] == pytest.approx(0.04)
-        ke = f["series/kinetic_energy"][()]
-        v = f["particles/velocity"][-1]
-        mass = f["static/radius"].attrs["mass"]
+            assert run.dataset(name).attrs["unit"] in ("m", "m/s", "rad/s", "N")
+            assert run.dataset(name).maxshape[0] is None
+        assert run.series_attrs("kinetic_energy")["unit"] == "J"
+        assert run.checkpoint_time == pytest.approx(0.04)
+        v = run.snapshots("velocity", -1)
+        mass = run.static["mass"]
     # the last series value is E_TK of the last snapshot
     assert ke[-1] == pytest.approx(0.5 * mass * np.sum(v**2), rel=1e-12)
     assert np.all(np.isfinite(ke)) and ke.max() > 0
@@ -60,8 +59,8 @@ def test_layout_units_and_config(settled):
 
 def test_restart_continues_the_same_trajectory(settled, tmp_path):
     cfg, path, res = settled
-    with h5py.File(path, "r") as f:
-        p0 = f["initial/position"][()]
+    with io.open_run(path) as run:
+        p0 = run.static["initial_position"]
     # same start for both runs: the settled packing of the reference run
     c = config.from_dict(config.deep_update(TINY, {"initial": {"packing": str(path)}}))
     straight = simulate(c, tmp_path / "a.h5", progress=False)
@@ -71,9 +70,9 @@ def test_restart_continues_the_same_trajectory(settled, tmp_path):
     assert cont.t == pytest.approx(0.04)
     np.testing.assert_allclose(np.asarray(cont.state.pos), np.asarray(straight.state.pos), rtol=0, atol=1e-13)
     np.testing.assert_allclose(np.asarray(cont.state.vel), np.asarray(straight.state.vel), rtol=0, atol=1e-10)
-    with h5py.File(tmp_path / "a.h5") as fa, h5py.File(tmp_path / "b.h5") as fb:
-        np.testing.assert_allclose(fb["particles/position"][()], fa["particles/position"][()], atol=1e-13)
-        assert fb["series/time"].shape == fa["series/time"].shape
+    with io.open_run(tmp_path / "a.h5") as fa, io.open_run(tmp_path / "b.h5") as fb:
+        np.testing.assert_allclose(fb.snapshots("position"), fa.snapshots("position"), atol=1e-13)
+        assert fb.series_times.shape == fa.series_times.shape
     assert p0.shape == (30, 3)
 
 
@@ -89,11 +88,11 @@ def test_interrupted_run_leaves_a_valid_file(settled, tmp_path):
 
     with pytest.raises(KeyboardInterrupt):
         simulate(c, tmp_path / "cut.h5", progress=False, on_chunk=stop)
-    with h5py.File(tmp_path / "cut.h5", "r") as f:
-        assert f["particles/position"].shape[0] == 1 + 2 * 4
-        assert f["series/time"].shape[0] == 2 * 4 * 10
-        assert f["checkpoint"].attrs["time"] == pytest.approx(calls[-1])
-        assert np.all(np.isfinite(f["particles/position"][()]))
+    with io.open_run(tmp_path / "cut.h5", checkpoint=True) as run:
+        assert run.n_snapshots == 1 + 2 * 4
+        assert run.series_times.shape[0] == 2 * 4 * 10
+        assert run.checkpoint_time == pytest.approx(calls[-1])
+        assert np.all(np.isfinite(run.snapshots("position")))
     # and it can be finished from its checkpoint
     done = restart(tmp_path / "cut.h5", duration=0.04, progress=False)
     assert done.t == pytest.approx(0.04)
@@ -107,8 +106,8 @@ def test_guard_stops_with_time_cause_and_setting(settled, tmp_path):
         simulate(c, tmp_path / "soft.h5", progress=False)
     msg = str(e.value)
     assert "t = " in msg and "overlap" in msg and "youngs_modulus" in msg
-    with h5py.File(tmp_path / "soft.h5", "r") as f:     # still a valid file
-        assert f["particles/position"].shape[0] >= 1
+    with io.open_run(tmp_path / "soft.h5", min_snapshots=1):     # still a valid file
+        pass
 
 
 def test_cli_run_and_validate(tmp_path):
@@ -119,9 +118,9 @@ def test_cli_run_and_validate(tmp_path):
     r = subprocess.run([sys.executable, "-m", "vigs_jax.cli", "run", str(cfg_path), "-o", str(out), "-q"],
                        capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stderr
-    with h5py.File(out, "r") as f:
-        assert f["particles/position"].dtype == np.float32
-        assert f["particles/time"][-1] == pytest.approx(0.01)
+    with io.open_run(out) as run:
+        assert run.dataset("position").dtype == np.float32
+        assert run.times[-1] == pytest.approx(0.01)
     r = subprocess.run([sys.executable, "-m", "vigs_jax.cli", "run", str(cfg_path), "-o", str(out)],
                        capture_output=True, text=True, timeout=600)
     assert r.returncode != 0 and "exists" in r.stderr           # never overwrites silently
@@ -147,9 +146,9 @@ def test_cli_analyze_writes_figures_and_key_scalars(settled, tmp_path):
     for key in ("etk_norm_cycle_mean", "etk_norm_cycle_std", "spectral_peak_hz", "convection", "p_c", "p_d",
                 "one_minus_wt_quantiles"):
         assert key in s
-    with h5py.File(path, "r") as f:
-        ts, ke = f["series/time"][()], f["series/kinetic_energy"][()]
-        mass = float(f["static/radius"].attrs["mass"])
+    with io.open_run(path) as run:
+        ts, ke = run.series("kinetic_energy")
+        mass = run.static["mass"]
     norm = mass * 0.004**2 * 50.0**2
     _, means = series.cycle_means(ts, ke / norm, 50.0, s["window_s"][0])
     assert s["etk_norm_cycle_mean"] == pytest.approx(means.mean(), rel=1e-12)

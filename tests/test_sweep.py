@@ -5,7 +5,6 @@ import os
 import subprocess
 import sys
 
-import h5py
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -17,7 +16,10 @@ from vigs_jax.config import ConfigError
 from vigs_jax.dem.geometry import random_insertion
 from vigs_jax.dem.model import build
 from vigs_jax.packing import settle
+from vigs_jax.outputs import open_sweep
 from vigs_jax.sweep import _advance, case_mesh, load_sweep, read_summary, run_sweep
+
+POS, KE = "particles/spheres/position/value", "observables/kinetic_energy/value"
 
 BASE = {
     "scene": {"particles": {"count": 40, "diameter": 0.01}, "container": {"radius": 0.025, "height": 0.1},
@@ -58,9 +60,9 @@ def swept(packing, tmp_path_factory):
 def test_cases_equal_single_runs(swept, tmp_path):
     sw, out, res = swept
     assert sw.n_cases == 4 and res["status"] == ["done"] * 4
-    with h5py.File(out, "r") as f:
-        pos = f["particles/position"][()]
-        ke = f["series/kinetic_energy"][()]
+    with open_sweep(out) as f:
+        pos = f[POS][()]
+        ke = f[KE][()]
         np.testing.assert_allclose(f["cases/vibration.amplitude"][()], [0.004, 0.004, 0.008, 0.008])
         np.testing.assert_allclose(f["cases/material.restitution"][()], [0.6, 0.95, 0.6, 0.95])
     assert pos.shape == (8, 4, 40, 3) and not np.isnan(pos).any()
@@ -73,9 +75,9 @@ def test_cases_equal_single_runs(swept, tmp_path):
         r = subprocess.run([sys.executable, "-m", "vigs_jax.cli", "run", str(cfg_path), "-o", str(single), "-q"],
                            capture_output=True, text=True, timeout=900)
         assert r.returncode == 0, r.stderr[-2000:]
-        with h5py.File(single, "r") as f:
-            np.testing.assert_allclose(pos[:, c], f["particles/position"][1:], rtol=0, atol=1e-12)
-            np.testing.assert_allclose(ke[:, c], f["series/kinetic_energy"][()], rtol=1e-10, atol=1e-15)
+        with io.open_run(single) as run:
+            np.testing.assert_allclose(pos[:, c], run.snapshots("position", slice(1, None)), rtol=0, atol=1e-12)
+            np.testing.assert_allclose(ke[:, c], run.series("kinetic_energy")[1], rtol=1e-10, atol=1e-15)
     # the summary is the window mean of the stored series; the CSV holds the same numbers
     np.testing.assert_allclose(res["etk_mean_J"], ke.mean(0), rtol=1e-12)
     rows = np.genfromtxt(str(out).replace(".h5", ".csv"), delimiter=",", names=True, dtype=None, encoding=None)
@@ -95,11 +97,11 @@ def test_sharded_over_4_devices_and_padding_equal_one_device(swept, packing, tmp
                         "-q"], env=env, capture_output=True, text=True, timeout=900)
     assert r.returncode == 0, r.stderr[-2000:]
     assert "on 4 device(s)" in r.stderr
-    with h5py.File(out, "r") as a, h5py.File(tmp_path / "s4.h5", "r") as b:
+    with open_sweep(out) as a, open_sweep(tmp_path / "s4.h5") as b:
         # equal up to round-off grown over 2000 steps of contacts (XLA vectorises 1 and 4 cases differently)
-        for k, tol in (("particles/position", 1e-11), ("particles/velocity", 1e-8), ("series/kinetic_energy", 1e-10)):
+        for k, tol in ((POS, 1e-11), ("particles/spheres/velocity/value", 1e-8), (KE, 1e-10)):
             np.testing.assert_allclose(b[k][()], a[k][()], rtol=0, atol=tol)
-        assert b["particles/position"].shape == a["particles/position"].shape   # padding is not written
+        assert b[POS].shape == a[POS].shape   # padding is not written
 
 
 def test_failing_case_is_marked_and_others_finish(packing, tmp_path):
@@ -111,8 +113,8 @@ def test_failing_case_is_marked_and_others_finish(packing, tmp_path):
     res = run_sweep(sw, tmp_path / "f.h5", progress=False)
     assert res["status"][0] == "done"
     assert res["status"][1].startswith("failed: simulation stopped at t = ") and "overlap" in res["status"][1]
-    with h5py.File(tmp_path / "f.h5", "r") as f:
-        pos = f["particles/position"][()]
+    with open_sweep(tmp_path / "f.h5") as f:
+        pos = f[POS][()]
     assert not np.isnan(pos[:, 0]).any() and np.isnan(pos[-1, 1]).all()
     assert np.isfinite(res["etk_mean_J"][0])
 
@@ -175,7 +177,7 @@ def test_two_processes_equal_one(swept, packing, tmp_path):
     errs = [p.communicate(timeout=900)[1] for p in procs]
     assert all(p.returncode == 0 for p in procs), errs[0][-2000:] + errs[1][-2000:]
     assert "on 4 device(s), 2 process(es)" in errs[0]
-    with h5py.File(out, "r") as a, h5py.File(tmp_path / "mp.h5", "r") as b:
-        for k, tol in (("particles/position", 1e-11), ("series/kinetic_energy", 1e-10)):
+    with open_sweep(out) as a, open_sweep(tmp_path / "mp.h5") as b:
+        for k, tol in ((POS, 1e-11), (KE, 1e-10)):
             np.testing.assert_allclose(b[k][()], a[k][()], rtol=0, atol=tol)
         assert [s.decode() for s in b["cases/status"][()]] == ["done"] * 4

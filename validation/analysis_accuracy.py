@@ -32,11 +32,10 @@ def main():
     args = ap.parse_args()
 
     import vigs_jax  # noqa: F401
-    import h5py
+    from vigs_jax.outputs import open_run
     import jax
     import jax.numpy as jnp
     import numpy as np
-    import yaml
 
     import os
 
@@ -51,11 +50,11 @@ def main():
             if _SECTIONS[key] in args.only:
                 out[key] = []
     for run in args.runs:
-        with h5py.File(run, "r") as f:
-            raw = yaml.safe_load(f.attrs["config"])
-            sites = f["static/wall_sites"][()]
-            snaps = [(k, f["particles/position"][k], f["particles/velocity"][k], f["particles/wall_y"][k])
-                     for k in args.snapshots if abs(k) < f["particles/time"].shape[0]]
+        with open_run(run) as f:
+            raw = f.config
+            sites = f.static["wall_sites"]
+            snaps = [(k, f.snapshots("position", k), f.snapshots("velocity", k), f.snapshots("wall_displacement", k))
+                     for k in args.snapshots if abs(k) < f.n_snapshots]
         sc = raw["scene"]
         d, R, H = sc["particles"]["diameter"], sc["container"]["radius"], sc["container"]["height"]
         n = sc["particles"]["count"]

@@ -20,21 +20,20 @@ def main():
     ap.add_argument("--doc", default="docs/vigs_physics.md")
     args = ap.parse_args()
 
-    import h5py
+    from vigs_jax.outputs import open_run
     import numpy as np
-    import yaml
 
     from vigs_jax.analysis import cycle_means, roll_summary, summarize_run
 
     out = {}
     grid = None
     for name, path in (("immersed", args.immersed), ("dry", args.dry)):
-        with h5py.File(path, "r") as f:
-            raw = yaml.safe_load(f.attrs["config"])
+        with open_run(path) as f:
+            raw = f.config
             if name == "immersed":
                 grid = raw["fluid"]["cells_per_diameter"]
-            mass = float(f["static/radius"].attrs["mass"])
-            ts, ke = f["series/time"][()], f["series/kinetic_energy"][()]
+            mass = f.static["mass"]
+            ts, ke = f.series("kinetic_energy")
         a, fr = raw["vibration"]["amplitude"], raw["vibration"]["frequency"]
         t_end = min(float(ts[-1]), 3.0 + 1e-9)
         sel = ts <= t_end

@@ -20,17 +20,18 @@ import time
 
 
 def pdfs(path, t0, t1, bins_ek, bins_f):
-    import h5py
     import numpy as np
 
-    with h5py.File(path, "r") as f:
-        t = f["particles/time"][()]
-        sel = (t >= t0 - 1e-9) & (t <= t1 + 1e-9)
-        v = f["particles/velocity"][sel]
-        mass = float(f["static/radius"].attrs["mass"])
-        force = f["particles/contact_force"][sel] + mass * np.array([0.0, -9.81, 0.0])
-        if "fluid_force" in f["particles"]:   # immersed: fluid stress + buoyancy (dry runs have neither)
-            force = force + f["particles/fluid_force"][sel] + f["static/buoyancy"][()]
+    from vigs_jax.outputs import open_run
+
+    with open_run(path) as f:
+        t = f.times
+        sel = np.flatnonzero((t >= t0 - 1e-9) & (t <= t1 + 1e-9))
+        v = f.snapshots("velocity", sel)
+        mass = f.static["mass"]
+        force = f.snapshots("contact_force", sel) + mass * np.array([0.0, -9.81, 0.0])
+        if f.has("fluid_force"):   # immersed: fluid stress + buoyancy (dry runs have neither)
+            force = force + f.snapshots("fluid_force", sel) + f.static["buoyancy"]
     ek = 0.5 * mass * np.sum(v * v, axis=-1).ravel()
     fm = np.linalg.norm(force, axis=-1).ravel()
     p_ek = np.histogram(np.log10(np.maximum(ek, 1e-30)), bins_ek)[0] / ek.size

@@ -94,12 +94,11 @@ def main(argv=None) -> int:
                          "window_from": 0.5, "store_particles": False})
         path = "/tmp/sensitivity_long.h5"
         run_sweep(sw, path, progress=False)
-        import h5py
-
         from vigs_jax.analysis.series import cycle_means
+        from vigs_jax.outputs import open_sweep
 
-        with h5py.File(path, "r") as f:
-            ts, ke = f["series/time"][()], f["series/kinetic_energy"][()]
+        with open_sweep(path) as f:   # (S,) s, (S, cases) J
+            ts, ke = f["observables/kinetic_energy/time"][()], f["observables/kinetic_energy/value"][()]
         means, errs = [], []
         for c in range(3):
             _, cm = cycle_means(ts, ke[:, c], float(p.frequency), 0.5)

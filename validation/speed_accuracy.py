@@ -97,7 +97,6 @@ def _point(name, cfg_name, over_json, path) -> None:
 
 
 def _errors(path, ref, t0, t1):
-    import h5py
     import numpy as np
     from mesh_independence import pdfs
 
@@ -105,8 +104,9 @@ def _errors(path, ref, t0, t1):
     p, q = pdfs(path, t0, t1, bins_ek, bins_f), pdfs(ref, t0, t1, bins_ek, bins_f)
 
     def etk(x):
-        with h5py.File(x, "r") as f:
-            ts, ke = f["series/time"][()], f["series/kinetic_energy"][()]
+        from vigs_jax.outputs import open_run
+        with open_run(x) as f:
+            ts, ke = f.series("kinetic_energy")
         w = (ts > t0) & (ts <= t1 + 1e-9)
         return float(ke[w].mean())
 

@@ -45,14 +45,15 @@ def amp(gamma, f):
 
 def check_file(path, raw):
     """Finite, inside the container, per case: {case: {...}}."""
-    import h5py
     import numpy as np
+
+    from vigs_jax.outputs import open_sweep
 
     R, H = raw["scene"]["container"]["radius"], raw["scene"]["container"]["height"]
     out = {}
-    with h5py.File(path, "r") as f:
+    with open_sweep(path) as f:
         status = [s.decode() if isinstance(s, bytes) else s for s in f["cases/status"][()]]
-        pos = f["particles/position"][()] if "position" in f["particles"] else None
+        pos = f["particles/spheres/position/value"][()] if "particles/spheres/position" in f else None
         for c, st in enumerate(status):
             row = {"status": st}
             if st == "done" and pos is not None:
@@ -110,11 +111,11 @@ def _family(name, base, grid, keys_doc, workdir, results, cases=None):
 
 def long_float32(duration, workdir):
     """H: 1e6 steps in float32; the layer's phase is compared with float64 sin(2 pi f t)."""
-    import h5py
     import numpy as np
 
     from vigs_jax import config
     from vigs_jax.analysis.series import cycle_means
+    from vigs_jax.outputs import open_run
     from vigs_jax.run import simulate
 
     raw = config.deep_update(SMALL, {"time": {"dt": 1.0e-5, "duration": duration},
@@ -126,17 +127,17 @@ def long_float32(duration, workdir):
     path = os.path.join(workdir, "stab_long_f32.h5")
     wall = None
     try:
-        with h5py.File(path, "r") as f:
-            done = abs(f["particles/time"][-1] - duration) < 1e-6
-    except (OSError, KeyError, IndexError):
+        with open_run(path, min_snapshots=1) as f:
+            done = abs(f.times[-1] - duration) < 1e-6
+    except ValueError:   # missing, unfinished or of an older format: run it
         done = False
     if not done:
         t = time.perf_counter()
         simulate(cfg, path, progress=False)
         wall = time.perf_counter() - t
-    with h5py.File(path, "r") as f:
-        tp, x, wy = f["particles/time"][()], f["particles/position"][()], f["particles/wall_y"][()]
-        ts, ke = f["series/time"][()], f["series/kinetic_energy"][()]
+    with open_run(path) as f:
+        tp, x, wy = f.times, f.snapshots("position"), f.snapshots("wall_displacement")
+        ts, ke = f.series("kinetic_energy")
     want = 0.004 * np.sin(2 * np.pi * 50.0 * tp.astype(np.float64))
     r = np.hypot(x[..., 0], x[..., 2])
     _, cm = cycle_means(ts, ke, 50.0, 1.0)

@@ -25,21 +25,20 @@ def main(argv=None) -> int:
     ap.add_argument("--json", default="docs/vwgi_candidates.json")
     a = ap.parse_args(argv)
     import vigs_jax  # noqa: F401
-    import h5py
     import jax
     import jax.numpy as jnp
     import numpy as np
-    import yaml
 
     from vigs_jax.analysis import voronoi, vwgi
+    from vigs_jax.outputs import open_run
 
-    with h5py.File(a.run, "r") as f:
-        raw = yaml.safe_load(f.attrs["config"])
-        n = f["particles/time"].shape[0]
+    with open_run(a.run, min_snapshots=a.snapshots) as f:
+        raw = f.config
+        n = f.n_snapshots
         sl = slice(n - a.snapshots, n)
-        x, v = f["particles/position"][sl], f["particles/velocity"][sl]
-        wy, sites = f["particles/wall_y"][sl], f["static/wall_sites"][()]
-        mass = float(f["static/radius"].attrs["mass"])
+        x, v = f.snapshots("position", sl), f.snapshots("velocity", sl)
+        wy, sites = f.snapshots("wall_displacement", sl), f.static["wall_sites"]
+        mass = f.static["mass"]
     d = raw["scene"]["particles"]["diameter"]
     R, H = raw["scene"]["container"]["radius"], raw["scene"]["container"]["height"]
     y_wall = raw["scene"]["wall"]["height"]

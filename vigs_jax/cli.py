@@ -38,6 +38,10 @@ def cmd_run(args) -> int:
         import yaml
 
         from . import config, io
+        try:  # validated first: a file that cannot be restarted is one line, not a traceback
+            io.open_run(args.restart, checkpoint=True).close()
+        except ValueError as e:
+            raise SystemExit(f"vigs: {e}") from None
         cfg = config.from_dict(yaml.safe_load(io.read_config_yaml(args.restart)))
         set_precision(cfg.scene.dtype)
         from .run import restart
@@ -123,12 +127,24 @@ def cmd_validate(args) -> int:
 def cmd_info(args) -> int:
     import h5py
 
-    with h5py.File(args.file, "r") as f:
-        print(f"{args.file}: format {f.attrs.get('format')} version {f.attrs.get('version')}")
+    from .outputs import RunFile, h5, schema
 
-        def show(name, obj):
-            if isinstance(obj, h5py.Dataset):
-                print(f"  /{name:<32} {str(obj.shape):<18} {obj.dtype}  [{obj.attrs.get('units', '')}]")
+    try:  # run, sweep or natural-convection file, validated first
+        f = h5.open_checked(args.file, (schema.FORMAT, schema.SWEEP_FORMAT, schema.NATCONV_FORMAT), schema.VERSION,
+                            "vigs_jax output file")
+    except ValueError as e:
+        raise SystemExit(f"vigs: {e}") from None
+    with f:
+        m = f["vigs_jax"].attrs
+        line = f"{args.file}: format {m.get('format')} version {m.get('version')} (vigs_jax {m.get('package_version')})"
+        if m.get("format") == schema.FORMAT and "particles/spheres/position" in f:
+            run = RunFile(f)
+            line += f", {run.n_snapshots} snapshots, checkpoint at t = {run.checkpoint_time} s"
+        print(line)
+
+        def show(name, obj):  # the checkpoint's leaves are internal: summarised by its time above
+            if isinstance(obj, h5py.Dataset) and not name.startswith("vigs_jax/checkpoint/"):
+                print(f"  /{name:<44} {str(obj.shape):<18} {obj.dtype}  [{obj.attrs.get('unit', '')}]")
         f.visititems(show)
     return 0
 
@@ -138,7 +154,10 @@ def cmd_summary(args) -> int:
 
     from .analysis import summarize_run
 
-    s = summarize_run(args.file, t_from=args.t_from)
+    try:
+        s = summarize_run(args.file, t_from=args.t_from)
+    except ValueError as e:
+        raise SystemExit(f"vigs: {e}") from None
     if not args.histogram:
         s.pop("height_histogram_d")
     print(json.dumps(s, indent=1))

@@ -56,21 +56,18 @@ def stream_function(r, u_y, dx: float):
 def roll_summary(path, t_from: float = 0.0, above: float | None = None) -> dict:
     """Mean-flow rolls of an immersed run file: the stream-function extremum above
     ``above`` [m] (default 5 d above the layer's mean height) and its sense."""
-    import h5py
-    import yaml
+    from ..outputs import open_run
 
-    with h5py.File(path, "r") as f:
-        raw = yaml.safe_load(f.attrs["config"])
-        tf = f["fields/time"][()]
+    with open_run(path) as run:
+        raw = run.config
+        tf = run.field_times
         sel = np.flatnonzero(tf >= t_from - 1e-12)
         if sel.size == 0:
             raise ValueError(f"{path}: no field snapshots at t >= {t_from}")
-        from ..io import read_fields
-
-        fields = read_fields(f, sel[0], sel[-1] + 1)
+        fields = run.fields(sel[0], sel[-1] + 1)
         vel, alpha = fields["velocity"], fields["alpha"]
-        g = f["static/grid"]
-        dx, origin = float(g.attrs["dx"]), np.asarray(g.attrs["origin"], float)
+        g = run.static["grid"]
+        dx, origin = g["dx"], g["origin"]
     d = raw["scene"]["particles"]["diameter"]
     radius = raw["scene"]["container"]["radius"]
     base = raw["scene"]["wall"]["height"] if raw["scene"]["wall"]["enabled"] else 0.0

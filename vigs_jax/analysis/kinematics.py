@@ -182,7 +182,7 @@ def fluid_power(v, fluid_force, buoyancy):
     """Power of the fluid force on each particle [W] (Fig. 17): total, drag, buoyancy.
 
     v, fluid_force: (..., 3) [m/s, N] (fluid_force is the stress part, the run's
-    /particles/fluid_force); buoyancy: (3,) [N].
+    /particles/spheres/fluid_force); buoyancy: (3,) [N].
     """
     v, f, b = jnp.asarray(v), jnp.asarray(fluid_force), jnp.asarray(buoyancy)
     p_d = jnp.sum(f * v, axis=-1)

@@ -23,28 +23,29 @@ from . import convection, kinematics, series, voronoi, voronoi_rays, vwgi
 
 
 def _read(path):
-    import h5py
-    import yaml
+    from ..outputs import open_run
 
-    with h5py.File(path, "r") as f:
-        raw = yaml.safe_load(f.attrs["config"])
+    with open_run(path, min_snapshots=2) as run:
+        st = run.static
+        series_t, etk = run.series("kinetic_energy")
+        cols = run.series_attrs("new_contacts").get("columns", "")
         out = {
-            "raw": raw,
-            "mass": float(f["static/radius"].attrs["mass"]),
-            "radius": float(f["static/radius"][()]),
-            "wall_sites": f["static/wall_sites"][()],
-            "t": f["particles/time"][()],
-            "wall_y": f["particles/wall_y"][()],
-            "pos": f["particles/position"][()],
-            "vel": f["particles/velocity"][()],
-            "series_t": f["series/time"][()],
-            "etk": f["series/kinetic_energy"][()],
-            "contacts": f["series/new_contacts"][()],
-            "contact_columns": [str(c) for c in f["series/new_contacts"].attrs.get("columns", [])],
+            "raw": run.config,
+            "mass": st["mass"],
+            "radius": st["radius"],
+            "wall_sites": st["wall_sites"],
+            "t": run.times,
+            "wall_y": run.snapshots("wall_displacement"),
+            "pos": run.snapshots("position"),
+            "vel": run.snapshots("velocity"),
+            "series_t": series_t,
+            "etk": etk,
+            "contacts": run.series("new_contacts")[1],
+            "contact_columns": [str(c) for c in (cols.split(",") if isinstance(cols, str) else cols) if c],
         }
-        if "particles/fluid_force" in f:
-            out["fluid_force"] = f["particles/fluid_force"][()]
-            out["buoyancy"] = f["static/buoyancy"][()]
+        if run.has("fluid_force"):
+            out["fluid_force"] = run.snapshots("fluid_force")
+            out["buoyancy"] = st["buoyancy"]
     return out
 
 

@@ -51,15 +51,18 @@ def summarize_run(path, t_from: float | None = None) -> dict:
 
     ``t_from``: start of the analysis window [s]; default the last second of the run.
     """
-    import h5py
-    import yaml
+    from ..outputs import open_run
 
-    with h5py.File(path, "r") as f:
-        raw = yaml.safe_load(f.attrs["config"])
-        mass = float(f["static/radius"].attrs["mass"])
-        ts, ke = f["series/time"][()], f["series/kinetic_energy"][()]
-        tp = f["particles/time"][()]
-        y = f["particles/position"][:, :, 1]
+    with open_run(path, min_snapshots=1) as run:
+        raw = run.config
+        mass = run.static["mass"]
+        ts, ke = run.series("kinetic_energy")
+        tp = run.times
+        y = run.snapshots("position", (slice(None), slice(None), 1))
+        immersed = run.immersed and run.field_times.shape[0] > 0
+        fluid = {k: run.series(k)[1] for k in ("cfl", "fluid_kinetic_energy") if run.has(k)}
+    if ts.shape[0] == 0:
+        raise ValueError(f"{path}: run file holds no series intervals (E_TK) to summarize")
     a, fr = raw["vibration"]["amplitude"], raw["vibration"]["frequency"]
     d = raw["scene"]["particles"]["diameter"]
     t_end = float(ts[-1])
@@ -85,13 +88,11 @@ def summarize_run(path, t_from: float | None = None) -> dict:
         },
         "height_histogram_d": {"edges": edges.tolist(), "density": dens.tolist()},
     }
-    with h5py.File(path, "r") as f:
-        immersed = "fields" in f and f["fields/time"].shape[0] > 0
-        if "series/cfl" in f:
-            cfl = f["series/cfl"][()][win]
-            out["fluid_cfl"] = {"mean": float(cfl.mean()), "max": float(cfl.max()),
-                                "fraction_above_1": float(np.mean(cfl > 1.0))}
-            out["fluid_ke_mean_J"] = float(f["series/fluid_kinetic_energy"][()][win].mean())
+    if "cfl" in fluid:
+        cfl = fluid["cfl"][win]
+        out["fluid_cfl"] = {"mean": float(cfl.mean()), "max": float(cfl.max()),
+                            "fraction_above_1": float(np.mean(cfl > 1.0))}
+        out["fluid_ke_mean_J"] = float(fluid["fluid_kinetic_energy"][win].mean())
     if immersed:
         from .fluid import roll_summary
 

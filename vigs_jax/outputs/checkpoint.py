@@ -128,7 +128,7 @@ def save_state(group, state, t: float) -> None:
     _statics(state, "", st)
     group.attrs.update(kind=KIND, pytree_version=PYTREE_VERSION, time=float(t), paths=json.dumps(paths),
                        none_paths=json.dumps(nones), static=json.dumps(st),
-                       treedef=str(treedef)[:60000])  # for a human reading the file only
+                       treedef=str(treedef)[:2000])  # for a human reading the file only (attrs share 64 KiB)
 
 
 def _restore_leaf(ds, tmpl):

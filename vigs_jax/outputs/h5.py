@@ -62,8 +62,9 @@ def resize_all(group, n: int) -> None:
     group.visititems(visit)
 
 
-def open_checked(path, fmt: str, version: int, what: str, mode="r"):
-    """Open ``path`` and check it is a ``fmt`` file of ``version``; else one ValueError line.
+def open_checked(path, fmt, version: int, what: str, mode="r"):
+    """Open ``path`` and check it is a ``fmt`` file (a format name, or a tuple of
+    accepted ones) of ``version``; else one ValueError line.
 
     Catches: missing, empty, truncated or non-HDF5 files, foreign HDF5 files, and
     files of another format version (including version 1, written before the
@@ -72,6 +73,7 @@ def open_checked(path, fmt: str, version: int, what: str, mode="r"):
     import h5py
 
     p = str(path)
+    fmts = (fmt,) if isinstance(fmt, str) else tuple(fmt)
     if not os.path.exists(p):
         raise ValueError(f"{p}: no such file (expected a {what})")
     if os.path.getsize(p) == 0:
@@ -87,12 +89,12 @@ def open_checked(path, fmt: str, version: int, what: str, mode="r"):
         if found is None:
             raise ValueError(f"{p}: a foreign HDF5 file (no vigs_jax format attribute), not a {what}")
         found = found.decode() if isinstance(found, bytes) else str(found)
-        if "vigs_jax" not in f and LEGACY_FORMATS.get(found) == fmt:
+        if "vigs_jax" not in f and LEGACY_FORMATS.get(found) in fmts:
             raise ValueError(f"{p}: {what} of format version 1 (written by vigs_jax {meta.get('version', '?')} "
                              f"before the H5MD layout); this reader needs format version {version}: "
                              "rewrite it with the current vigs_jax")
-        if found != fmt:
-            raise ValueError(f"{p}: format {found!r}, not a {what} (format {fmt!r})")
+        if found not in fmts:
+            raise ValueError(f"{p}: format {found!r}, not a {what} (format {' or '.join(map(repr, fmts))})")
         v = int(meta.get("version", -1))
         if v != version:
             raise ValueError(f"{p}: {what} of format version {v}; this reader needs format version {version}")
