@@ -86,7 +86,7 @@ def test_ensemble_is_the_mean_of_members(dry_bed):
 
 def test_bad_input_is_named(dry_bed):
     cfg, dem, p, s = dry_bed
-    with pytest.raises(ValueError, match="not Params fields"):
+    with pytest.raises(ValueError, match="'amplitud' is not a parameter key .*vibration.amplitude"):
         sensitivity(dem, s, p, ("amplitud",))
     with pytest.raises(ValueError, match="observable = 'energy'"):
         sensitivity(dem, s, p, observable="energy")

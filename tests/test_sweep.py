@@ -1,6 +1,7 @@
 """`vigs sweep`: cases equal single runs, sharding over 4 CPU devices changes nothing,
 a failing case leaves the others, an overflow re-allocates the whole batch, bad input."""
 import copy
+import dataclasses
 import os
 import subprocess
 import sys
@@ -17,7 +18,7 @@ from vigs_jax.dem.geometry import random_insertion
 from vigs_jax import build
 from vigs_jax.packing import settle
 from vigs_jax.outputs import open_sweep
-from vigs_jax.sweep import _advance, case_mesh, load_sweep, read_summary, run_sweep
+from vigs_jax.sweep import batch_stepper, case_mesh, load_sweep, read_summary, run_sweep
 
 POS, KE = "particles/spheres/position/value", "observables/kinetic_energy/value"
 
@@ -127,14 +128,17 @@ def test_overflow_in_one_case_reallocates_the_batch(swept):
     p = [jax.tree_util.tree_map(jnp.asarray, c.params) for c in sw.configs[:2]]
     s0 = dem.init_state(io.load_packing(cfg.run.packing), p[0])
     caps = dem.capacities(s0)
-    small = dem.resize(s0, p[0], caps._replace(pairs=caps.pairs // 3))      # far too few pair slots
+    k = caps.pairs // 3     # far too few pair slots (resize never sizes below the need: cut them by hand)
+    small = s0.set(nbr=dataclasses.replace(s0.nbr, idx=s0.nbr.idx[:, :k], max_occupancy=k),
+                   pair_shear=s0.pair_shear[:k], pair_touch=s0.pair_touch[:k],
+                   pair_roll=None if s0.pair_roll is None else s0.pair_roll[:k])
     mesh = case_mesh()
     pb = _globalize(jax.tree_util.tree_map(lambda *x: np.stack(x), *p), mesh)
     failed = np.zeros(2, bool)
     step = batch_stepper(dem, pb, 50, 1, 50 * float(cfg.params.dt), lambda t: 2, mesh, failed)
     big = step(_globalize(dem.stack([s0, s0]), mesh), 0.0)
     got = step(_globalize(dem.stack([small, small]), mesh), 0.0)
-    assert not got.stop.any() and got.replays >= 1 and dem.capacities(got.state).pairs > caps.pairs // 3
+    assert not got.stop.any() and got.replays >= 1 and dem.capacities(got.state).pairs > k
     np.testing.assert_allclose(np.asarray(got.state.pos), np.asarray(big.state.pos), rtol=0, atol=1e-13)
 
 

@@ -25,7 +25,7 @@ from .api import (analyze_run, build, ensemble_sensitivity, load_sweep, restart,
 from .errors import Error, SimulationError  # noqa: E402
 
 # jax-md (~3 s to import) only when a state type is asked for: `vigs validate` stays fast
-_LAZY = {"State": ("vigs_jax.dem.state", "State"), "CoupledState": ("vigs_jax.models.coupled", "CoupledState"),
+_LAZY = {"open_run": ("vigs_jax.outputs", "open_run"), "State": ("vigs_jax.dem.state", "State"), "CoupledState": ("vigs_jax.models.coupled", "CoupledState"),
          "Model": ("vigs_jax.models.protocol", "Model"), "RunResult": ("vigs_jax.runner", "RunResult")}
 
 
@@ -38,5 +38,5 @@ def __getattr__(name):
     raise AttributeError(f"module 'vigs_jax' has no attribute {name!r}")
 
 __all__ = ["Config", "ConfigError", "CoupledState", "Error", "Model", "Params", "RunResult", "State", "Scene", "SimulationError", "analyze_run", "build",
-           "ensemble_sensitivity", "from_dict", "load", "load_sweep", "restart", "run_sweep", "sensitivity",
+           "ensemble_sensitivity", "from_dict", "load", "load_sweep", "open_run", "restart", "run_sweep", "sensitivity",
            "set_precision", "simulate", "summarize_run", "time_average", "__version__"]

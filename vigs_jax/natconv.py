@@ -19,14 +19,11 @@ Config: :mod:`vigs_jax.config.natconv` (typed sections, defaults Table II, Ra = 
 """
 from __future__ import annotations
 
-import datetime
 import math
 import time
 
 import numpy as np
-import yaml
 
-from .config import parse_yaml, to_dict
 from .config.natconv import FORMAT, NatConvConfig, from_dict, load, numbers
 
 __all__ = ["FORMAT", "NatConvConfig", "build", "convection", "from_dict", "load", "numbers", "plane_fields",

@@ -99,7 +99,7 @@ def simulate(cfg, out_path=None, state=None, t0: float = 0.0, dem=None, writer=N
     n_total = int(round((end - t0) / snap_dt)) + done0
     wall0 = time.perf_counter()
     try:
-        if writer is not None and t0 == 0.0 and writer.f["particles/time"].shape[0] == 0:
+        if writer is not None and t0 == 0.0 and writer.n_snapshots == 0:
             writer.write_initial(model.particles(state).pos)
             first = model.snapshot(state, params)
             first["wall_y"] = np.zeros(())
@@ -143,33 +143,14 @@ def restart(path, duration: float | None = None, progress: bool = True) -> RunRe
     """Continue the run in ``path`` from its checkpoint up to ``duration`` [s]."""
     from . import config, io
     from .models import build
-    import yaml
 
-    cfg = config.from_dict(yaml.safe_load(io.read_config_yaml(path)))
+    cfg = config.from_yaml_text(io.read_config_yaml(path), f"{path}: stored config")
     model = build(cfg.scene)
     params = runner.device_params(cfg.params)
     state, t0 = io.load_checkpoint(path, model, params)
     writer = io.RunWriter(path, cfg, model, mode="a")
-    n_snap = writer.f["particles/time"].shape[0]
-    # Drop any rows written after the checkpoint (a crash between append and checkpoint).
-    _truncate(writer, t0, n_snap)
+    io.truncate_after(writer, t0)  # rows written after the checkpoint (a crash between append and checkpoint)
     try:
         return simulate(cfg, state=state, t0=t0, dem=model, writer=writer, progress=progress, duration=duration)
     finally:
         writer.close()
-
-
-def _truncate(writer, t0: float, n_snap: int) -> None:
-    f = writer.f
-    keep = int(np.searchsorted(f["particles/time"][()], t0 + 1e-12))
-    if keep < n_snap:
-        for name in list(f["particles"]):
-            f["particles"][name].resize(keep, axis=0)
-    for group in ("series", "fields"):
-        if group not in f:
-            continue
-        st = f[f"{group}/time"][()]
-        keep_s = int(np.searchsorted(st, t0 + 1e-12))
-        if keep_s < st.shape[0]:
-            for name in list(f[group]):
-                f[group][name].resize(keep_s, axis=0)

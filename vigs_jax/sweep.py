@@ -41,13 +41,10 @@ E_TK, the bed's centre-of-mass height and the meridional roll rate.
 from __future__ import annotations
 
 import functools
-import os
-from pathlib import Path
 
 import jax
 import jax.numpy as jnp
 import numpy as np
-import yaml
 
 from .config.sweep import SWEEP_KEYS, Sweep, load_sweep  # noqa: F401 - the spec part lives in config
 

@@ -24,7 +24,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..errors import OVERFLOW, Error
+from ..errors import OVERFLOW
 from . import forces, integrator, lists, sizing
 from . import neighbors as nb
 from .geometry import wall_layer_sites
@@ -143,6 +143,13 @@ class DEMModel:
         s = self.particles(state)
         return {"ke": self.kinetic_energy(state, params), "ke_rot": self.rotational_energy(state, params),
                 "counts": s.counts}
+
+    def outputs(self) -> dict:
+        """The quantities this model writes, by their names in the output schema
+        (outputs/schema.py holds each one's unit, shape and description)."""
+        from ..outputs.schema import DRY_PARTICLES, DRY_SERIES
+
+        return {"particles": DRY_PARTICLES, "series": DRY_SERIES, "fields": ()}
 
     def reset_counts(self, state):
         s = self.particles(state)

@@ -194,6 +194,14 @@ class CoupledModel:
         return {**self.dem.series(state.dem, params), "fluid_ke": self.fluid_kinetic_energy(state, params),
                 "cfl": state.fluid.cfl}
 
+    def outputs(self) -> dict:
+        """The DEM's outputs plus the fluid's (names in the output schema)."""
+        from ..outputs.schema import FIELDS, FLUID_PARTICLES, FLUID_SERIES
+
+        dry = self.dem.outputs()
+        return {"particles": dry["particles"] + FLUID_PARTICLES, "series": dry["series"] + FLUID_SERIES,
+                "fields": tuple(FIELDS)}
+
     def reset_counts(self, state):
         return state.set(dem=self.dem.reset_counts(state.dem))
 

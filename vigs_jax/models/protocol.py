@@ -28,7 +28,9 @@ class Model(Protocol):
       ``advance(state, params, k) -> state``: ``k`` steps, the driver's inner loop.
       ``advance_batched(state, params, k)``: the same for a batch (leading axis B).
       ``evaluate(state, params) -> state``: forces at the current positions.
-    Outputs (pure; names and units in the output schema):
+    Outputs (pure; names, units and shapes in the output schema, outputs/schema.py):
+      ``outputs() -> {"particles": names, "series": names, "fields": names}``: what
+        the writers create for this model (host, static),
       ``snapshot(state, params) -> {name: array}`` per particle snapshot,
       ``series(state, params) -> {name: scalar or (5,)}`` per series point,
       ``fields(state, params) -> {name: grid array}`` (empty for a dry model),
@@ -54,6 +56,8 @@ class Model(Protocol):
     def advance_batched(self, state, params, k: int): ...
 
     def evaluate(self, state, params): ...
+
+    def outputs(self) -> dict: ...
 
     def snapshot(self, state, params) -> dict: ...
 

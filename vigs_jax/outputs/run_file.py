@@ -10,49 +10,38 @@ import numpy as np
 
 from . import h5
 from .checkpoint import load_state, save_state
-from .schema import (DRY_PARTICLES, DRY_SERIES, FIELDS, FLUID_PARTICLES, FLUID_SERIES, FORMAT, OBSERVABLES,
-                     PARTICLES, VERSION, by_key)
+from .schema import FIELDS, FORMAT, OBSERVABLES, PARTICLES, VERSION, by_key
 from .xdmf import append_xdmf, write_xdmf
 
 P, O, M = "particles/spheres", "observables", "vigs_jax"
 # The datasets holding each clock (H5MD step/time, hard-linked into every element).
 SNAP_CLOCK, SERIES_CLOCK, FIELD_CLOCK = f"{P}/position", f"{O}/kinetic_energy", "fields/velocity"
-# Transitional: paths of the version-1 layout that run.py still indexes through
-# ``writer.f`` (``writer.f["particles/time"]`` in simulate/restart/_truncate).
-# Remove once run.py uses ``writer.n_snapshots`` and ``truncate_after``.
-_LEGACY = {"particles/time": f"{SNAP_CLOCK}/time", "fields/time": f"{FIELD_CLOCK}/time"}
-
-
-class _File(h5py.File):
-    def __getitem__(self, name):
-        return super().__getitem__(_LEGACY.get(name, name))
-
-
 class RunWriter:
     """Append-only writer of one run file.
 
     Args:
       path: file to create (mode "w") or to append to (mode "a", a restart).
       cfg: the run's :class:`~vigs_jax.config.Config` (stored as YAML; dt for H5MD steps).
-      dem: the model (scene sizes, wall sites, and ``grid`` for an immersed scene).
+      dem: the model: its scene (sizes, the fluid grid's geometry), wall sites and
+        declared outputs (``model.outputs()``: which quantities of the schema it writes).
     Attributes: ``path``, ``f`` (the open h5py.File), ``n_snapshots``.
     """
 
     def __init__(self, path, cfg, dem, mode="w"):
         self.path = str(path)
-        self.dt = float(cfg.raw["time"]["dt"])  # nominal step: H5MD ``step`` = round(t / dt)
+        self.dt = cfg.time.dt  # nominal step: H5MD ``step`` = round(t / dt)
         if mode == "w":
-            self.f = _File(self.path, "w")
+            self.f = h5py.File(self.path, "w")
             self._create(cfg, dem)
         else:
             h5.open_checked(self.path, FORMAT, VERSION, "vigs_jax run file").close()
-            self.f = _File(self.path, mode)
+            self.f = h5py.File(self.path, mode)
             self.particles = [q for q in PARTICLES if f"{P}/{q}" in self.f]
             self.series = [q for q in OBSERVABLES if q != "wall_displacement" and f"{O}/{q}" in self.f]
         self._xdmf_checked = False
 
     def _create(self, cfg, dem):
-        from ..dem.model import COUNT_COLUMNS, sphere_mass
+        from ..dem.state import COUNT_COLUMNS, sphere_mass
 
         f = self.f
         h5.write_root(f, FORMAT, VERSION, cfg.to_yaml())
@@ -61,7 +50,8 @@ class RunWriter:
         r = st.create_dataset("radius", data=dem.scene.radius)
         r.attrs["unit"], r.attrs["mass"] = "m", float(sphere_mass(float(cfg.params.density), dem.scene.radius))
         n, fdt = dem.scene.n_particles, np.dtype(dem.scene.dtype)
-        grid = getattr(dem, "grid", None)
+        out = dem.outputs()
+        grid = dem.scene.fluid if out["fields"] else None  # static geometry: shape, dx, origin
         sp = f.create_group(P)
         box = sp.create_group("box")  # the container's bounding box, open (no periodic images)
         box.attrs["dimension"] = 3
@@ -69,8 +59,8 @@ class RunWriter:
         R, H = float(dem.scene.cyl_radius), float(dem.scene.cyl_height)
         box.create_dataset("edges", data=np.array([2 * R, H, 2 * R])).attrs["unit"] = "m"
         box.create_dataset("offset", data=np.array([-R, 0.0, -R])).attrs["unit"] = "m"
-        self.particles = list(DRY_PARTICLES) + (list(FLUID_PARTICLES) if grid else [])
-        self.series = list(DRY_SERIES) + (list(FLUID_SERIES) if grid else [])
+        self.particles = list(out["particles"])
+        self.series = list(out["series"])
         clock = None
         for name in self.particles:
             q = PARTICLES[name]
@@ -87,12 +77,17 @@ class RunWriter:
             sclock = sclock or g
         o["new_contacts/value"].attrs["columns"] = ",".join(COUNT_COLUMNS)
         if grid is not None:
-            b = st.create_dataset("buoyancy", data=np.asarray(dem.buoyancy(cfg.params, np.float64)))
+            from ..fluid.ib_step import buoyancy
+
+            b = st.create_dataset("buoyancy", data=np.asarray(buoyancy(
+                dem.scene.radius, np.float64(cfg.params.fluid_density), np.asarray(cfg.params.gravity, np.float64),
+                np.float64)))
             b.attrs["unit"] = "N"
             gg = st.create_group("grid")  # cell (i,j,k) centred at origin + (i+1/2, j+1/2, k+1/2) dx
             gg.attrs["shape"], gg.attrs["dx"], gg.attrs["origin"] = grid.shape, grid.dx, grid.origin
             fg, fclock = f.create_group("fields"), None
-            for name, q in FIELDS.items():
+            for name in out["fields"]:
+                q = FIELDS[name]
                 tail = tuple(grid.shape[::-1]) + ((3,) if name == "velocity" else ())
                 g = h5.element(fg, name, tail, fdt, q.unit, q.description, chunk_t=1, clock=fclock)
                 fclock = fclock or g
