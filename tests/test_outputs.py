@@ -92,7 +92,8 @@ def test_dry_and_immersed_states_round_trip_bit_identically(tmp_path):
     for over in ({}, {"fluid": {"enabled": True, "cells_per_diameter": 2}}):
         d = tiny_config(**over, scene={"container": {"radius": 0.02, "height": 0.04}})
         cfg, dem, params, st = setup(d, [[0.0, 0.02, 0.0]], capacity_factor=2.0)
-        st = st.set(step=st.step + 5)
+        d0 = dem.particles(st)
+        st = dem.with_particles(st, d0.set(step=d0.step + 5))   # dry: the State; immersed: CoupledState.dem
         with h5py.File(tmp_path / "s.h5", "w") as f:
             save_state(f.create_group("ck"), st, 1.0)
         tmpl = dem.init_state(np.asarray([[0.0, 0.02, 0.0]]), params)

@@ -49,9 +49,7 @@ import numpy as np
 from .config.sweep import SWEEP_KEYS, Sweep, load_sweep  # noqa: F401 - the spec part lives in config
 
 FORMAT = "vigs-sweep"
-SUMMARY_COLUMNS = ("etk_mean_J", "etk_norm", "com_height_d", "omega_m", "omega_m_norm")
-SUMMARY_UNITS = {"etk_mean_J": "J", "etk_norm": "1 (E_TK / (m_p a^2 f^2))", "com_height_d": "d above the layer",
-                 "omega_m": "rad/s", "omega_m_norm": "1 (Omega_m / (2 pi f))"}
+from .outputs.schema import SUMMARY_COLUMNS, SUMMARY_UNITS  # noqa: E402,F401  (re-exported)
 
 
 # ---- sharding helpers ---------------------------------------------------------

@@ -94,6 +94,9 @@ def load_sweep(source) -> Sweep:
         if not p.exists() and not p.suffix and (CONFIG_DIR / f"{source}.yaml").exists():
             p = CONFIG_DIR / f"{source}.yaml"   # a bundled sweep by name, e.g. 'sweep_demo'
         spec = read_yaml(p, "sweep file", bundled=False)   # names file, line, column on bad YAML
+        if p.parent == CONFIG_DIR and p != Path(source) and not (isinstance(spec, dict) and "base" in spec):
+            raise ConfigError(f"sweep file not found: {source} (the bundled '{source}' is a scene config, "
+                              "not a sweep; bundled sweeps: sweep_demo)")
         base_dir = p.resolve().parent
     else:
         spec, base_dir = copy.deepcopy(source), Path.cwd()

@@ -116,3 +116,8 @@ NATCONV_FIELDS = {
     "velocity": ("m/s", "velocity at cell centres"),
     "pressure": ("m^2/s^2", "kinematic pressure"),
 }
+
+# Per-case summary of a sweep file (/summary/<column>): name -> unit.
+SUMMARY_COLUMNS = ("etk_mean_J", "etk_norm", "com_height_d", "omega_m", "omega_m_norm")
+SUMMARY_UNITS = {"etk_mean_J": "J", "etk_norm": "1 (E_TK / (m_p a^2 f^2))", "com_height_d": "d above the layer",
+                 "omega_m": "rad/s", "omega_m_norm": "1 (Omega_m / (2 pi f))"}

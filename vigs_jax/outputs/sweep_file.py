@@ -8,7 +8,7 @@ with a case axis C after the time axis; NaN until written)::
     /particles/spheres/<q>/{value (T, C, N, 3), step (T,), time (T,) [s]}   if store_particles
     /observables/wall_displacement/{value (T, C), ...}
     /observables/<q>/{value (S, C[, 5]), step (S,), time (S,) [s]}
-    /summary/<column>      (C,)  per-case summary (SUMMARY_COLUMNS of vigs_jax.sweep)
+    /summary/<column>      (C,)  per-case summary (SUMMARY_COLUMNS of the schema)
 """
 from __future__ import annotations
 
@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from . import h5
-from .schema import OBSERVABLES, PARTICLES, SWEEP_FORMAT, VERSION, by_key
+from .schema import OBSERVABLES, PARTICLES, SUMMARY_COLUMNS, SUMMARY_UNITS, SWEEP_FORMAT, VERSION, by_key
 
 _SNAP_KEYS = {k: (q, f"particles/spheres/{q.name}") for k, q in by_key("particles").items()}
 _OBS_KEYS = {k: (q, f"observables/{q.name}") for k, q in by_key("observables").items()}
@@ -31,7 +31,6 @@ class SweepWriter:
         import h5py
         import yaml
 
-        from ..sweep import SUMMARY_COLUMNS, SUMMARY_UNITS
 
         self.path, self.sweep = str(path), sweep
         self.columns = SUMMARY_COLUMNS
@@ -142,7 +141,6 @@ def open_sweep(path):
 
 def read_summary(path) -> dict:
     """The summary columns, swept values and status of a sweep file (numpy)."""
-    from ..sweep import SUMMARY_COLUMNS
 
     with open_sweep(path) as f:
         out = {k: f["summary"][k][()] for k in SUMMARY_COLUMNS}
