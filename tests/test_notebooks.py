@@ -13,39 +13,36 @@ import pytest
 NB = Path(__file__).resolve().parent.parent / "notebooks" / "paper_figures.ipynb"
 
 
-def test_paper_figures_notebook_executes(tmp_path, monkeypatch):
+def _execute(name: str, tmp_path, monkeypatch, **env):
+    """Run a copy of notebooks/NAME in tmp_path/notebooks, tiny; returns (executed nb, folder),
+    having checked that no cell raised."""
     nbformat = pytest.importorskip("nbformat")
     nbclient = pytest.importorskip("nbclient")
     work = tmp_path / "notebooks"
     work.mkdir()
-    shutil.copy(NB, work / NB.name)
+    shutil.copy(NB.parent / name, work / name)
     monkeypatch.setenv("VIGS_NOTEBOOK_TINY", "1")
-    monkeypatch.setenv("JAX_ENABLE_X64", "0")
-    nb = nbformat.read(work / NB.name, as_version=4)
+    for k, v in env.items():
+        monkeypatch.setenv(k, v)
+    nb = nbformat.read(work / name, as_version=4)
     nbclient.NotebookClient(nb, timeout=900, kernel_name="python3",
                             resources={"metadata": {"path": str(work)}}).execute()
-    figs = sorted(p.name for p in (work / "nb_figures").glob("*.png"))
-    assert "fig17_fields.png" in figs and "fig05_etk.png" in figs and len(figs) == 15
     outputs = [o for c in nb.cells if c.cell_type == "code" for o in c.get("outputs", [])]
     assert not [o for o in outputs if o.get("output_type") == "error"]
+    return nb, work
+
+
+def test_paper_figures_notebook_executes(tmp_path, monkeypatch):
+    nb, work = _execute(NB.name, tmp_path, monkeypatch, JAX_ENABLE_X64="0")
+    figs = sorted(p.name for p in (work / "nb_figures").glob("*.png"))
+    assert "fig17_fields.png" in figs and "fig05_etk.png" in figs and len(figs) == 15
 
 
 def test_sweeps_and_gradients_notebook_executes(tmp_path, monkeypatch):
     """A 2 x 2 amplitude x frequency sweep and one gradient checked against finite differences."""
     import json
 
-    nbformat = pytest.importorskip("nbformat")
-    nbclient = pytest.importorskip("nbclient")
-    src = NB.parent / "sweeps_and_gradients.ipynb"
-    work = tmp_path / "notebooks"
-    work.mkdir()
-    shutil.copy(src, work / src.name)
-    monkeypatch.setenv("VIGS_NOTEBOOK_TINY", "1")
-    nb = nbformat.read(work / src.name, as_version=4)
-    nbclient.NotebookClient(nb, timeout=900, kernel_name="python3",
-                            resources={"metadata": {"path": str(work)}}).execute()
-    outputs = [o for c in nb.cells if c.cell_type == "code" for o in c.get("outputs", [])]
-    assert not [o for o in outputs if o.get("output_type") == "error"]
+    nb, work = _execute("sweeps_and_gradients.ipynb", tmp_path, monkeypatch)
     assert (work / "nb_sweep_etk.png").stat().st_size > 1000
     rows = (work / "nb_sweep.csv").read_text().strip().splitlines()
     assert len(rows) == 5 and all(r.endswith('"done"') for r in rows[1:])
@@ -59,18 +56,7 @@ def test_quickstart_notebook_executes(tmp_path, monkeypatch):
     import json
     import math
 
-    nbformat = pytest.importorskip("nbformat")
-    nbclient = pytest.importorskip("nbclient")
-    src = NB.parent / "quickstart.ipynb"
-    work = tmp_path / "notebooks"
-    work.mkdir()
-    shutil.copy(src, work / src.name)
-    monkeypatch.setenv("VIGS_NOTEBOOK_TINY", "1")
-    nb = nbformat.read(work / src.name, as_version=4)
-    nbclient.NotebookClient(nb, timeout=900, kernel_name="python3",
-                            resources={"metadata": {"path": str(work)}}).execute()
-    outputs = [o for c in nb.cells if c.cell_type == "code" for o in c.get("outputs", [])]
-    assert not [o for o in outputs if o.get("output_type") == "error"]
+    nb, work = _execute("quickstart.ipynb", tmp_path, monkeypatch)
     assert (work / "quickstart_etk.png").stat().st_size > 1000
     out = json.loads((work / "quickstart_summary.json").read_text())
     # 0.06 s of series at 1e-4 s, all positive: the bed moves from the first interval on

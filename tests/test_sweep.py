@@ -128,10 +128,17 @@ def test_overflow_in_one_case_reallocates_the_batch(swept):
     p = [jax.tree_util.tree_map(jnp.asarray, c.params) for c in sw.configs[:2]]
     s0 = dem.init_state(io.load_packing(cfg.run.packing), p[0])
     caps = dem.capacities(s0)
-    k = caps.pairs // 3     # far too few pair slots (resize never sizes below the need: cut them by hand)
-    small = s0.set(nbr=dataclasses.replace(s0.nbr, idx=s0.nbr.idx[:, :k], max_occupancy=k),
-                   pair_shear=s0.pair_shear[:k], pair_touch=s0.pair_touch[:k],
-                   pair_roll=None if s0.pair_roll is None else s0.pair_roll[:k])
+    # far too few pair slots (resize never sizes below the need: cut them by hand), and a stale
+    # reference so that the first step rebuilds the list and overflows; the big state rebuilds too
+    # (histories zeroed in both: the cut drops the histories of the pairs beyond slot k)
+    k = dem.occupancy(s0, p[0]).pairs // 2
+    s0 = s0.set(pair_shear=jnp.zeros_like(s0.pair_shear), pair_touch=jnp.zeros_like(s0.pair_touch),
+                pair_roll=None if s0.pair_roll is None else jnp.zeros_like(s0.pair_roll))
+    stale = lambda s: s.set(nbr=s.nbr.set(reference_position=s.nbr.reference_position + 1.0))  # noqa: E731
+    small = stale(s0.set(nbr=dataclasses.replace(s0.nbr, idx=s0.nbr.idx[:, :k], max_occupancy=k),
+                         pair_shear=s0.pair_shear[:k], pair_touch=s0.pair_touch[:k],
+                         pair_roll=None if s0.pair_roll is None else s0.pair_roll[:k]))
+    s0 = stale(s0)
     mesh = case_mesh()
     pb = _globalize(jax.tree_util.tree_map(lambda *x: np.stack(x), *p), mesh)
     failed = np.zeros(2, bool)
