@@ -98,28 +98,40 @@ def _default_chunk(n: int) -> int:
     return k
 
 
-@functools.lru_cache(maxsize=32)
-def _compiled(dem, observable, n_steps: int, k: int, wrt: tuple, mode: str):
-    # lru_cache: the gradient closure is built per (model, sizes); models hash by scene
-    def value(theta, state, params):
-        out, final = time_average(dem, observable, n_steps, k)(state, params.replace(**theta))
-        return out, dem.error(final)
+def _value(theta, state, params, model, observable, n_steps: int, k: int):
+    out, final = time_average(model, observable, n_steps, k)(state, params.replace(**theta))
+    return out, model.error(final)
 
+
+@functools.partial(jax.jit, static_argnums=(3, 4, 5, 6))
+def _reverse(theta, state, params, model, observable, n_steps, k):
+    return jax.value_and_grad(_value, has_aux=True)(theta, state, params, model, observable, n_steps, k)
+
+
+@functools.partial(jax.jit, static_argnums=(3, 4, 5, 6, 7))
+def _forward(theta, state, params, model, observable, n_steps, k, wrt):
+    value = lambda t: _value(t, state, params, model, observable, n_steps, k)  # noqa: E731
+    out, err = value(theta)
+    grads = {}
+    for name in wrt:  # one tangent per parameter
+        tangent = {n: jnp.zeros_like(v) if n != name else jnp.ones_like(v) for n, v in theta.items()}
+        _, dv = jax.jvp(lambda t: value(t)[0], (theta,), (tangent,))
+        grads[name] = dv
+    return (out, err), grads
+
+
+_value_jit = jax.jit(_value, static_argnums=(3, 4, 5, 6))
+
+
+def _compiled(dem, observable, n_steps: int, k: int, wrt: tuple, mode: str):
+    """``f(theta, state, params)`` for a mode; compiled and cached by ``jax.jit`` (the model,
+    the observable and the sizes are static arguments; models hash by their scene)."""
     if mode == "reverse":
-        g = jax.value_and_grad(value, has_aux=True)
-        return jax.jit(lambda th, s, p: g(th, s, p))
+        return lambda th, s, p: _reverse(th, s, p, dem, observable, n_steps, k)
     if mode == "forward":
-        def fwd(theta, state, params):
-            out, err = value(theta, state, params)
-            grads = {}
-            for name in wrt:
-                tangent = {n: jnp.zeros_like(v) if n != name else jnp.ones_like(v) for n, v in theta.items()}
-                _, dv = jax.jvp(lambda t: value(t, state, params)[0], (theta,), (tangent,))
-                grads[name] = dv
-            return (out, err), grads
-        return jax.jit(fwd)
+        return lambda th, s, p: _forward(th, s, p, dem, observable, n_steps, k, tuple(wrt))
     if mode == "value":
-        return jax.jit(value)
+        return lambda th, s, p: _value_jit(th, s, p, dem, observable, n_steps, k)
     raise ValueError(f"mode = {mode!r} must be 'reverse', 'forward' or 'value'")
 
 
@@ -193,11 +205,11 @@ def ensemble_sensitivity(dem, states, params, wrt=("vibration.amplitude",), obse
             "samples": samples, "value": float(np.mean(vals)), "errors": np.asarray(errs)}
 
 
-@functools.lru_cache(maxsize=16)
-def _ensemble_fn(dem, observable, n_steps: int, k: int):
-    def value(theta, state, params):
-        out, final = time_average(dem, observable, n_steps, k)(state, params.replace(**theta))
-        return out, dem.error(final)
+@functools.partial(jax.jit, static_argnums=(3, 4, 5, 6))
+def _ensemble(theta, states, params, model, observable, n_steps, k):
+    g = jax.value_and_grad(lambda th, s, p: _value(th, s, p, model, observable, n_steps, k), has_aux=True)
+    return jax.vmap(g, in_axes=(None, 0, None))(theta, states, params)
 
-    g = jax.value_and_grad(value, has_aux=True)
-    return jax.jit(jax.vmap(g, in_axes=(None, 0, None)))
+
+def _ensemble_fn(dem, observable, n_steps: int, k: int):
+    return lambda th, s, p: _ensemble(th, s, p, dem, observable, n_steps, k)

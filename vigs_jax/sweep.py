@@ -62,22 +62,26 @@ def case_mesh():
     return Mesh(np.array(devs), ("case",))
 
 
-@functools.lru_cache(maxsize=32)
-def sharded_chunk_fn(dem, steps_per_series: int, series_per_snap: int, n_snap: int, mesh):
-    # lru_cache: the mesh is not a jit static argument; the model hashes by its scene
-    """The driver's batched chunk, ``shard_map``-ped over the mesh's 'case' axis.
-
-    In: (state, params) with a leading case axis. Out: (state, (snaps, series)),
-    snaps (n_snap, B, ...), series (n_snap, series_per_snap, B, ...).
-    """
+@functools.partial(jax.jit, static_argnums=(0, 1, 2, 3, 4))
+def _sharded_chunk(model, steps_per_series, series_per_snap, n_snap, mesh, state, params):
     from jax.sharding import PartitionSpec as P
 
     from .runner import chunk_body
 
-    body = chunk_body(dem, steps_per_series, series_per_snap, n_snap, batched=True)
+    body = chunk_body(model, steps_per_series, series_per_snap, n_snap, batched=True)
     f = jax.shard_map(body, mesh=mesh, in_specs=(P("case"), P("case")),
                       out_specs=(P("case"), (P(None, "case"), P(None, None, "case"))), check_vma=False)
-    return jax.jit(f)
+    return f(state, params)
+
+
+def sharded_chunk_fn(dem, steps_per_series: int, series_per_snap: int, n_snap: int, mesh):
+    """The driver's batched chunk, ``shard_map``-ped over the mesh's 'case' axis.
+
+    In: (state, params) with a leading case axis. Out: (state, (snaps, series)),
+    snaps (n_snap, B, ...), series (n_snap, series_per_snap, B, ...). Compiled and cached
+    by ``jax.jit`` (model, sizes and mesh are static; models hash by their scene).
+    """
+    return functools.partial(_sharded_chunk, dem, steps_per_series, series_per_snap, n_snap, mesh)
 
 
 def _local(arr, axis: int = 0) -> np.ndarray:
