@@ -47,7 +47,7 @@ class SweepWriter:
         c.create_dataset("config", data=[cfg.to_yaml() for cfg in sweep.configs], dtype=h5py.string_dtype())
         self.status = c.create_dataset("status", shape=(n,), dtype=h5py.string_dtype())
         cfg0 = sweep.configs[0]
-        sps, dt = cfg0.steps_per_series(), float(cfg0.raw["time"]["dt"])
+        sps, dt = cfg0.steps_per_series(), cfg0.time.dt
         self.spp, self.dt = spp, dt
         self.series_time = sps * dt * np.arange(1, n_snap * spp + 1)
         self.snap_time = sps * spp * dt * np.arange(1, n_snap + 1)
