@@ -5,6 +5,7 @@ Precision is chosen here, once, from the config before any array is made.
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from pathlib import Path
 
@@ -28,24 +29,87 @@ def _out_path(args, cfg_name: str, suffix: str) -> Path:
         out = out / (Path(cfg_name).stem + suffix)
     if out.exists() and not args.force:
         raise SystemExit(f"vigs: {out} exists; pass --force to overwrite or -o to choose another path")
+    check_writable(out)
     return out
+
+
+def check_writable(out: Path) -> None:
+    """Before any compile: the output's folder exists and can be written (SystemExit naming it)."""
+    import os
+
+    parent = out.parent if str(out.parent) else Path(".")
+    if not parent.exists():
+        raise SystemExit(f"vigs: output folder {parent} does not exist (create it, or choose another -o)")
+    if not parent.is_dir():
+        raise SystemExit(f"vigs: output folder {parent} is not a folder")
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise SystemExit(f"vigs: output folder {parent} is not writable (choose another -o)")
+    if out.exists() and (out.is_dir() or not os.access(out, os.W_OK)):
+        raise SystemExit(f"vigs: output file {out} is not writable")
+
+
+def check_packing(cfg) -> None:
+    """Before any compile: initial.packing (or --packing) opens and holds scene.particles.count
+    spheres inside the container (SystemExit naming the file)."""
+    import numpy as np
+
+    from . import io
+
+    p = cfg.run.packing
+    if not p:
+        return
+    try:
+        pos = np.asarray(io.load_packing(p))
+    except ValueError as e:
+        raise SystemExit(f"vigs: --packing / initial.packing: {e}") from None
+    sc = cfg.scene
+    if pos.ndim != 2 or pos.shape[1] != 3:
+        raise SystemExit(f"vigs: {p}: a packing holds positions (N, 3), this file has shape {pos.shape}")
+    if pos.shape[0] != sc.n_particles:
+        raise SystemExit(f"vigs: {p}: packing holds {pos.shape[0]} spheres, scene.particles.count is "
+                         f"{sc.n_particles} (make it with `vigs pack` for this scene)")
+    r_xz = np.hypot(pos[:, 0], pos[:, 2]).max() if len(pos) else 0.0
+    if (not np.all(np.isfinite(pos)) or r_xz > sc.cyl_radius or pos[:, 1].min() < 0
+            or pos[:, 1].max() > sc.cyl_height):
+        raise SystemExit(f"vigs: {p}: packing does not lie inside this scene's container (radius "
+                         f"{sc.cyl_radius:g} m, height {sc.cyl_height:g} m): made for another scene")
 
 
 def cmd_run(args) -> int:
     from ._platform import set_precision
 
     if args.restart:
+        given = [name for name, v in (("CONFIG", args.config), ("--output", args.output),
+                                      ("--precision", args.precision), ("--packing", args.packing),
+                                      ("--preset", args.preset), ("--force", args.force)) if v]
+        if given:  # the stored config and the file itself are used: these would be silently ignored
+            raise SystemExit(f"vigs: --restart continues {args.restart} with its stored config in place; "
+                             f"{', '.join(given)} cannot be combined with it (only --duration, the new end time)")
         from . import config, io
+        from .run import check_span
         try:  # validated first: a file that cannot be restarted is one line, not a traceback
-            io.open_run(args.restart, checkpoint=True).close()
+            with io.open_run(args.restart, checkpoint=True) as run:
+                t_ck, yaml_text = run.checkpoint_time, run.f["vigs_jax"].attrs["config"]
+            if not os.access(args.restart, os.W_OK):
+                raise ValueError(f"{args.restart}: run file is not writable (restart appends to it)")
         except ValueError as e:
             raise SystemExit(f"vigs: {e}") from None
-        cfg = config.from_yaml_text(io.read_config_yaml(args.restart), f"{args.restart}: stored config")
+        cfg = config.from_yaml_text(yaml_text, f"{args.restart}: stored config")
+        end = cfg.run.duration if args.duration is None else args.duration
+        check_span(end, t_ck, cfg.steps_per_series() * cfg.series_per_snapshot() * cfg.time.dt,
+                   "--duration (restart target)" if args.duration is not None else
+                   "time.duration (stored; pass --duration, the new end time)")
         set_precision(cfg.scene.dtype)
         from .run import restart
-        res = restart(args.restart, duration=args.duration, progress=not args.quiet)
+        print(f"vigs: restart of {args.restart} from t = {t_ck:g} s to {end:g} s", file=sys.stderr)
+        res = restart(args.restart, duration=end, progress=not args.quiet)
     else:
+        if args.config is None:
+            args.config = "demo"
         cfg = _load(args)
+        from .run import check_span
+        check_span(cfg.run.duration, 0.0, cfg.steps_per_series() * cfg.series_per_snapshot() * cfg.time.dt)
+        check_packing(cfg)
         out = _out_path(args, args.config, ".h5")
         set_precision(cfg.scene.dtype)
         from .run import simulate
@@ -170,9 +234,15 @@ def cmd_analyze(args) -> int:
     from .analysis.report import analyze_run, key_scalars
 
     files = [args.file] + ([args.compare] if args.compare else [])
-    for fpath in files:
+    from .outputs import open_run
+
+    for fpath in files:  # every file validated up front: a bad --compare fails before the first analysis
         if not os.path.exists(fpath):
             raise SystemExit(f"vigs: {fpath}: no such run file")
+        try:
+            open_run(fpath, min_snapshots=2).close()
+        except ValueError as e:
+            raise SystemExit(f"vigs: {e}") from None
     for key, value, ok, limit in (("--voronoi-cells", args.voronoi_cells,
                                    args.voronoi_cells is None or args.voronoi_cells >= 2, ">= 2 cells per d"),
                                   ("--voronoi-directions", args.voronoi_directions, args.voronoi_directions >= 64,
@@ -210,7 +280,7 @@ def cmd_natconv(args) -> int:
     from ._platform import set_precision
 
     over = {}
-    if args.dx:
+    if args.dx is not None:  # 0 is a value (refused by the config check), not "not given"
         over["grid"] = {"dx": args.dx}
     cfg = natconv.load(args.config, over)
     out = _out_path(args, args.config, ".h5")
@@ -233,7 +303,7 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="vigs", description="Vibration-driven granular beds in JAX.")
     sub = ap.add_subparsers(dest="cmd")
     r = sub.add_parser("run", help="settle a bed and vibrate it, writing an HDF5 file")
-    r.add_argument("config", nargs="?", default="demo", help="YAML file or bundled name (default: demo)")
+    r.add_argument("config", nargs="?", default=None, help="YAML file or bundled name (default: demo)")
     r.add_argument("-o", "--output", help="output file or folder (default: ./<config>.h5)")
     r.add_argument("--duration", type=float, help="override time.duration [s]")
     r.add_argument("--precision", choices=("float32", "float64"))
@@ -302,8 +372,12 @@ def main(argv=None) -> int:
 
         jax.distributed.initialize(args.coordinator, num_processes=args.num_processes, process_id=args.process_id)
     from .config import ConfigError
-    from .run import SimulationError
+    from .errors import SimulationError
 
+    if args.cmd in ("run", "sweep", "pack", "natconv"):
+        from .outputs import signals
+
+        signals.install()  # SIGINT / SIGTERM: an exception between writes, never inside one
     try:
         return args.fn(args)
     except ConfigError as e:
@@ -312,9 +386,26 @@ def main(argv=None) -> int:
     except SimulationError as e:
         print(f"vigs: {e}", file=sys.stderr)
         return 3
-    except KeyboardInterrupt:
-        print("\nvigs: interrupted; the output file holds every complete chunk", file=sys.stderr)
-        return 130
+    except KeyboardInterrupt as e:
+        code = getattr(e, "exit_code", 130)
+        what = "terminated (SIGTERM)" if code == 143 else "interrupted"
+        print(f"\nvigs: {what}; the output file holds every complete chunk", file=sys.stderr)
+        if argv is None:  # the command line: end here, without interpreter teardown (module signals)
+            _hard_exit(code)
+        return code
+
+
+def _hard_exit(code: int):
+    """Flush and leave with ``code`` at once (files are already closed by the writers' finally
+    blocks): tearing down the interpreter with XLA's threads alive can crash after a signal."""
+    import os
+
+    for s in (sys.stdout, sys.stderr):
+        try:
+            s.flush()
+        except Exception:
+            pass
+    os._exit(code)
 
 
 if __name__ == "__main__":

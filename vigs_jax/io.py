@@ -11,10 +11,21 @@ from .outputs import (FORMAT, VERSION, RunFile, RunWriter, load_checkpoint, load
 
 def load_packing(path) -> np.ndarray:
     """Settled positions (N, 3) [m] from a packing file (.npz from `vigs pack`) or a run file."""
+    import os
+    import zipfile
+
     p = str(path)
     if p.endswith(".npz"):
-        with np.load(p) as z:
-            return z["position"]
+        if not os.path.isfile(p):
+            raise ValueError(f"{p}: no such packing file")
+        try:
+            with np.load(p, allow_pickle=False) as z:
+                pos = z["position"] if "position" in z else None
+        except (OSError, EOFError, ValueError, zipfile.BadZipFile) as e:
+            raise ValueError(f"{p}: not a readable .npz packing file ({str(e).splitlines()[0][:80]})") from None
+        if pos is None:
+            raise ValueError(f"{p}: not a vigs packing file (no 'position' array; made by `vigs pack`)")
+        return pos
     with open_run(p) as run:
         pos = run.static.get("initial_position")
     if pos is None:

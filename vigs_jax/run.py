@@ -15,6 +15,8 @@ from typing import Callable
 import numpy as np
 
 from . import runner
+from .outputs.run_file import remove_run_file
+from .outputs.signals import critical
 from .progress import progress_bar
 from .errors import SimulationError  # noqa: F401  (re-exported: vigs_jax.run.SimulationError)
 from .runner import Observer, RunResult, advance, chunk_body, chunk_fn  # noqa: F401  (re-exported)
@@ -47,16 +49,20 @@ class WriterObserver(Observer):
         snaps, series, n = chunk.record
         w = self.writer
         if w is not None:
-            spp = np.asarray(next(iter(series.values()))).shape[1]
-            snap_dt = (chunk.t - t0) / n
-            _write(w, t0 + snap_dt * np.arange(1, n + 1), snaps, t0 + self.sps * self.dt * np.arange(1, n * spp + 1),
-                   series)
-            self.done += n
-            if self.spf and self.done % self.spf == 0:
-                w.append_fields(chunk.t, _host(self.model.fields(chunk.state, self.params)))
-            w.write_checkpoint(chunk.state, chunk.t)
+            with critical():  # a signal waits until the chunk and its checkpoint are written
+                self._write(w, chunk, t0, snaps, series, n)
         if self.callback is not None:
             self.callback(chunk.t)
+
+    def _write(self, w, chunk, t0, snaps, series, n):
+        spp = np.asarray(next(iter(series.values()))).shape[1]
+        snap_dt = (chunk.t - t0) / n
+        _write(w, t0 + snap_dt * np.arange(1, n + 1), snaps, t0 + self.sps * self.dt * np.arange(1, n * spp + 1),
+               series)
+        self.done += n
+        if self.spf and self.done % self.spf == 0:
+            w.append_fields(chunk.t, _host(self.model.fields(chunk.state, self.params)))
+        w.write_checkpoint(chunk.state, chunk.t)
 
 
 def simulate(cfg, out_path=None, state=None, t0: float = 0.0, dem=None, writer=None, progress: bool = True,
@@ -78,18 +84,6 @@ def simulate(cfg, out_path=None, state=None, t0: float = 0.0, dem=None, writer=N
     from .models import build
     from .packing import initial_state
 
-    model = dem or build(cfg.scene)
-    params = runner.device_params(cfg.params)
-    own_writer = writer is None and out_path is not None
-    if own_writer:  # created first: an interrupted settling still leaves a valid (empty) file
-        writer = io.RunWriter(out_path, cfg, model)
-    try:
-        if state is None:
-            state = initial_state(cfg, model, params, progress=progress)
-    except BaseException:
-        if own_writer:
-            writer.close()
-        raise
     end = cfg.run.duration if duration is None else duration
     sps, spp = cfg.steps_per_series(), cfg.series_per_snapshot()
     dt = cfg.time.dt  # float64 time stamps
@@ -97,16 +91,32 @@ def simulate(cfg, out_path=None, state=None, t0: float = 0.0, dem=None, writer=N
     k, spf = cfg.run.chunk_snapshots, cfg.snapshots_per_field()
     done0 = int(round(t0 / snap_dt))
     n_total = int(round((end - t0) / snap_dt)) + done0
+    if writer is not None or out_path is not None:  # a recorded run that records nothing is refused
+        check_span(end, t0, snap_dt, "time.duration" if t0 == 0 else "--duration (restart target)")
+    model = dem or build(cfg.scene)
+    params = runner.device_params(cfg.params)
+    own_writer = writer is None and out_path is not None
+    if own_writer:  # created first: an interrupted settling must not find the path taken by then
+        writer = io.RunWriter(out_path, cfg, model)
+    try:
+        if state is None:
+            state = initial_state(cfg, model, params, progress=progress)
+    except BaseException:
+        if own_writer:  # nothing written yet: no stub file is left behind to block the next run
+            writer.close()
+            remove_run_file(writer.path)
+        raise
     wall0 = time.perf_counter()
     try:
         if writer is not None and t0 == 0.0 and writer.n_snapshots == 0:
-            writer.write_initial(model.particles(state).pos)
-            first = model.snapshot(state, params)
-            first["wall_y"] = np.zeros(())
-            _write(writer, [0.0], {key: np.asarray(v)[None] for key, v in first.items()}, None, None)
-            writer.write_checkpoint(state, 0.0)
-            if spf:
-                writer.append_fields(0.0, _host(model.fields(state, params)))
+            with critical():
+                writer.write_initial(model.particles(state).pos)
+                first = model.snapshot(state, params)
+                first["wall_y"] = np.zeros(())
+                _write(writer, [0.0], {key: np.asarray(v)[None] for key, v in first.items()}, None, None)
+                writer.write_checkpoint(state, 0.0)
+                if spf:
+                    writer.append_fields(0.0, _host(model.fields(state, params)))
 
         def n_snap(t):
             done = int(round(t / snap_dt))
@@ -115,8 +125,8 @@ def simulate(cfg, out_path=None, state=None, t0: float = 0.0, dem=None, writer=N
                 n = min(n, (done // spf + 1) * spf - done)
             return n
 
-        step = runner.snapshot_stepper(model, params, steps_per_series=sps, series_per_snap=spp, snap_dt=snap_dt,
-                                       n_snap=n_snap)
+        step = _tripping(runner.snapshot_stepper(_GuardTimed(model), params, steps_per_series=sps,
+                                                 series_per_snap=spp, snap_dt=snap_dt, n_snap=n_snap), sps * dt)
         bar = ProgressObserver(progress_bar(end, label="t", enabled=progress), t0)
         obs = [WriterObserver(writer, model, params, sps, dt, spf, done0, on_chunk), bar]
         state, t, _ = runner.drive(step, state, t0, lambda t: int(round(t / snap_dt)) >= n_total, obs)
@@ -124,6 +134,61 @@ def simulate(cfg, out_path=None, state=None, t0: float = 0.0, dem=None, writer=N
         if own_writer:
             writer.close()
     return RunResult(state, t, None if writer is None else writer.path, time.perf_counter() - wall0, bar.replays)
+
+
+GUARD_KEY = "_error_word"
+
+
+class _GuardTimed:
+    """The model with its error word added to every series record, so that a guard is
+    placed in time to one series interval (``steps_per_series`` DEM steps) rather than
+    to the end of the chunk. Everything else is the model's (delegated); it hashes
+    and compares as a distinct static model, so it compiles once beside the model."""
+
+    def __init__(self, model):
+        self._model = model
+
+    def __getattr__(self, name):
+        return getattr(self._model, name)
+
+    def __hash__(self):
+        return hash(("guard-timed", self._model))
+
+    def __eq__(self, other):
+        return isinstance(other, _GuardTimed) and other._model == self._model
+
+    def series(self, state, params):
+        return {**self._model.series(state, params), GUARD_KEY: self._model.error(state)}
+
+
+def _tripping(step, series_dt: float):
+    """A step whose stopped chunk carries, as its time, the end of the first series
+    interval in which a guard bit appeared (the runner reports Chunk.t)."""
+    from .errors import STOP
+
+    def tripped(state, t):
+        ch = step(state, t)
+        if ch.stop.any():
+            words = np.asarray(ch.record[1][GUARD_KEY], np.int64).reshape(-1)
+            hit = np.flatnonzero(words & int(STOP))
+            if hit.size:
+                ch = ch._replace(t=t + (int(hit[0]) + 1) * series_dt)
+        return ch
+
+    return tripped
+
+
+def check_span(end: float, t0: float, snap_dt: float, what: str = "time.duration") -> None:
+    """Refuse a run that would write no snapshot: ``end`` [s] must be at least one snapshot
+    interval ``snap_dt`` after ``t0`` (ConfigError naming the key and the limit)."""
+    from .config import ConfigError
+
+    n = int(round((end - t0) / snap_dt))
+    if n < 1:
+        start = "the checkpoint time" if t0 > 0 else "the start"
+        raise ConfigError(f"'{what}' = {end:g} s writes no snapshot: it must be at least one snapshot interval "
+                          f"1/output.snapshot_rate = {snap_dt:g} s after {start} (t = {t0:g} s), "
+                          f"i.e. >= {t0 + snap_dt:g} s")
 
 
 def _host(tree) -> dict:
@@ -148,9 +213,12 @@ def restart(path, duration: float | None = None, progress: bool = True) -> RunRe
     model = build(cfg.scene)
     params = runner.device_params(cfg.params)
     state, t0 = io.load_checkpoint(path, model, params)
+    end = cfg.run.duration if duration is None else duration
+    check_span(end, t0, cfg.steps_per_series() * cfg.series_per_snapshot() * cfg.time.dt,
+               "--duration (restart target)" if duration is not None else "time.duration (stored; pass --duration)")
     writer = io.RunWriter(path, cfg, model, mode="a")
     io.truncate_after(writer, t0)  # rows written after the checkpoint (a crash between append and checkpoint)
     try:
-        return simulate(cfg, state=state, t0=t0, dem=model, writer=writer, progress=progress, duration=duration)
+        return simulate(cfg, state=state, t0=t0, dem=model, writer=writer, progress=progress, duration=end)
     finally:
         writer.close()

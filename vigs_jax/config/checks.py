@@ -92,9 +92,39 @@ def validate(s) -> None:
              "in (0, 0.35] (random sequential insertion jams near 0.38)")
     _require(ini.settle_ke > 0, "initial.settle_ke", ini.settle_ke, "> 0")
     _require(ini.settle_max_time >= 0, "initial.settle_max_time", ini.settle_max_time, ">= 0")
+    check_fit(s)
     # gravity's finiteness is the type check's (typed.coerce refuses inf / nan leaves)
     if s.fluid.enabled:
         validate_fluid(s)
+
+
+#: random close packing of equal spheres: no bed is denser than this
+RCP = 0.64
+
+
+def check_fit(s: Sections) -> None:
+    """Before any compile: do N spheres fit above the layer (random close packing bound),
+    and does random insertion's column (at initial.fill_fraction) fit below the lid?
+    The same column as ``dem.geometry.random_insertion`` above ``packing.insertion_floor``."""
+    sc, ini, vib = s.scene, s.initial, s.vibration
+    n, d, R, H = sc.particles.count, sc.particles.diameter, sc.container.radius, sc.container.height
+    r = d / 2
+    v_spheres = n * math.pi * d**3 / 6.0
+    above = sc.wall.height + vib.amplitude + r if sc.wall.enabled else 0.0   # the layer's highest reach
+    v_free = math.pi * R**2 * max(H - above, 0.0)
+    _require(v_spheres <= RCP * v_free, "scene.particles.count", n,
+             f"<= {int(RCP * v_free / (math.pi * d**3 / 6.0))}: {n} spheres of d = {d:g} m need "
+             f"{v_spheres:.3g} m^3, more than random close packing ({RCP}) of the {v_free:.3g} m^3 above the "
+             f"layer in scene.container (radius {R:g} m, height {H:g} m)")
+    if ini.packing:
+        return   # a saved packing is not inserted
+    floor = sc.wall.height + r + 0.1 * d if sc.wall.enabled else 0.0
+    column = v_spheres / (ini.fill_fraction * math.pi * R**2) + 2 * r
+    top = floor + r + column + r
+    _require(top <= H, "scene.container.height", H,
+             f">= {top:.4g} m, the top of random insertion's column of {n} spheres at initial.fill_fraction = "
+             f"{ini.fill_fraction} (raise initial.fill_fraction up to 0.35, or the height, or use a saved "
+             "initial.packing)")
 
 
 def validate_fluid(s: Sections) -> None:

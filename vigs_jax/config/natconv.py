@@ -29,6 +29,8 @@ from .typed import ConfigError, ItemAccess, deep_update, parse
 from .typed import require as _require
 
 FORMAT = "vigs_jax-natconv"
+#: the largest Ra / Pr (Grashof number) the Stokes solver accepts (see validate)
+GRASHOF_MAX = 20.0
 _section = dataclasses.dataclass(frozen=True)
 
 
@@ -128,6 +130,22 @@ def validate(cfg: NatConvConfig) -> None:
         _require(getattr(t, key) > 0, f"temperature.{key}", getattr(t, key), "> 0 K (absolute temperature)")
     _require(t.bottom != t.top or t.bottom != t.side, "temperature.bottom", t.bottom,
              "different from the top or side temperature (no driving otherwise)")
+    _require(t.bottom > t.top, "temperature.top", t.top,
+             f"< temperature.bottom = {t.bottom:g} K: the solver's model is a bed heated from below "
+             "(the bottom lid is the heated one; the rolls and their centres are measured above it)")
+    _require(t.bottom >= t.side, "temperature.side", t.side,
+             f"<= temperature.bottom = {t.bottom:g} K (the bottom lid is the heated one)")
+    # Stokes flow: the solver drops inertia (a pseudo-time march of the infinite-Prandtl
+    # equations). The Stokes velocity g beta dT L^2 / nu gives Re = Ra / Pr (the Grashof
+    # number); the measured u_max of the Table II runs is ~5e-3 of it (Re ~ 4e-3 at
+    # Ra / Pr = 0.83), so Re stays <= 0.1 for Ra / Pr <= 20.
+    nu = f.viscosity / f.density
+    gr = cfg.gravity * f.expansion * (max(t.bottom, t.top, t.side) - min(t.bottom, t.top, t.side)) \
+        * cfg.length_scale**3 / nu**2
+    _require(gr <= GRASHOF_MAX, "fluid.viscosity", f.viscosity,
+             f"large enough for Stokes flow: Ra/Pr = g beta dT L^3 / nu^2 = {gr:.3g} must be <= {GRASHOF_MAX:g} "
+             f"(Re ~ 5e-3 Ra/Pr <= 0.1; Pr = {nu / f.diffusivity:.3g} here); the solver drops inertia "
+             "(Stokes pseudo-time march), which is wrong for a fluid like water (Pr ~ 7)")
     _require(cfg.precision in ("float32", "float64"), "precision", cfg.precision, "float32 or float64")
     cells_r = c.radius / g.dx
     _require(cells_r >= 4, "grid.dx", g.dx, f"<= container.radius / 4 = {c.radius / 4:g} m")

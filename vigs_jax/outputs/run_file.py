@@ -152,6 +152,20 @@ class RunWriter:
             self.f.close()
 
 
+def remove_run_file(path) -> None:
+    """Delete a run file that holds nothing yet (and its XDMF), e.g. after a failure before
+    its first snapshot: a stub left behind would block the next run ("exists")."""
+    import os
+
+    from .xdmf import xdmf_path
+
+    for p in (str(path), xdmf_path(path)):
+        try:
+            os.remove(p)
+        except FileNotFoundError:
+            pass
+
+
 def truncate_after(writer_or_file, t0: float) -> None:
     """Drop every row written after t0 [s] (a crash between an append and the checkpoint).
 
