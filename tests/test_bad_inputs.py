@@ -142,7 +142,7 @@ CASES = [
       for cmd, extra, code in (("info", [], 1), ("summary", [], 1), ("analyze", ["--out", "{tmp}/an"], 1))
       for kind, words in (("empty", ["empty file"]), ("text", ["not a readable HDF5 file"]),
                           ("trunc", ["truncated"]), ("foreign", ["foreign HDF5"]),
-                          ("dir", ["not a readable HDF5 file"]))],
+                          ("dir", ["a folder"]))],
     ("info-missing", ["info", "{tmp}/nothing.h5"], 1, ["nothing.h5", "no such file"]),
     ("summary-missing", ["summary", "{tmp}/nothing.h5"], 1, ["nothing.h5", "no such file"]),
     ("summary-nock-ok-file-short", ["summary", "{short}", "--from", "5"], 1, ["short.h5"]),
@@ -163,7 +163,7 @@ CASES = [
     ("analyze-c-crit", ["analyze", "{run}", "--c-crit", "1.5", "--out", "{tmp}/an"], 1, ["--c-crit", "[0, 1)"]),
     *[(f"restart-{kind} #17", ["run", "--restart", "{%s}" % kind], 1, ["{%s}" % kind] + words)
       for kind, words in (("empty", ["empty file"]), ("text", ["not a readable"]), ("trunc", ["truncated"]),
-                          ("foreign", ["foreign"]), ("nock", ["no checkpoint"]), ("dir", ["not a readable"]))],
+                          ("foreign", ["foreign"]), ("nock", ["no checkpoint"]), ("dir", ["a folder"]))],
     ("restart-missing", ["run", "--restart", "{tmp}/none.h5"], 1, ["none.h5", "no such file"]),
     ("restart-target-before-checkpoint #17", ["run", "--restart", "{run}", "--duration", "0.02"], 2,
      ["--duration", "0.02", "checkpoint", "0.0425"]),

@@ -106,6 +106,9 @@ def test_guard_stops_with_time_cause_and_setting(settled, tmp_path):
         simulate(c, tmp_path / "soft.h5", progress=False)
     msg = str(e.value)
     assert "t = " in msg and "overlap" in msg and "youngs_modulus" in msg
+    # the time of the series interval that tripped, not the end of its chunk (4 snapshots = 0.01 s)
+    k = e.value.time / 2.5e-4
+    assert 0 < e.value.time < 0.01 and k == pytest.approx(round(k), abs=1e-6), msg
     with io.open_run(tmp_path / "soft.h5", min_snapshots=1):     # still a valid file
         pass
 

@@ -30,7 +30,18 @@ def _out_path(args, cfg_name: str, suffix: str) -> Path:
     if out.exists() and not args.force:
         raise SystemExit(f"vigs: {out} exists; pass --force to overwrite or -o to choose another path")
     check_writable(out)
+    _check_free(out)
     return out
+
+
+def _check_free(path) -> None:
+    """Before any compile: no live run holds ``path`` (its writer's lock, outputs/lock.py)."""
+    from .outputs.lock import FileBusy, check_free
+
+    try:
+        check_free(path)
+    except FileBusy as e:
+        raise SystemExit(f"vigs: {e}") from None
 
 
 def check_writable(out: Path) -> None:
@@ -90,6 +101,7 @@ def cmd_run(args) -> int:
         try:  # validated first: a file that cannot be restarted is one line, not a traceback
             with io.open_run(args.restart, checkpoint=True) as run:
                 t_ck, yaml_text = run.checkpoint_time, run.f["vigs_jax"].attrs["config"]
+            _check_free(args.restart)
             if not os.access(args.restart, os.W_OK):
                 raise ValueError(f"{args.restart}: run file is not writable (restart appends to it)")
         except ValueError as e:
@@ -372,7 +384,8 @@ def main(argv=None) -> int:
 
         jax.distributed.initialize(args.coordinator, num_processes=args.num_processes, process_id=args.process_id)
     from .config import ConfigError
-    from .errors import SimulationError
+    from .errors import OutputError, SimulationError
+    from .outputs.lock import FileBusy
 
     if args.cmd in ("run", "sweep", "pack", "natconv"):
         from .outputs import signals
@@ -386,6 +399,14 @@ def main(argv=None) -> int:
     except SimulationError as e:
         print(f"vigs: {e}", file=sys.stderr)
         return 3
+    except FileBusy as e:  # a live run holds the file (raced past the check before the compile)
+        print(f"vigs: {e}", file=sys.stderr)
+        return 1
+    except OutputError as e:  # a full disk, a file-size limit, an I/O error: the file is rolled back
+        print(f"vigs: output error: {e}", file=sys.stderr)
+        if argv is None:  # HDF5 may hold a failed handle: no interpreter teardown
+            _hard_exit(4)
+        return 4
     except KeyboardInterrupt as e:
         code = getattr(e, "exit_code", 130)
         what = "terminated (SIGTERM)" if code == 143 else "interrupted"

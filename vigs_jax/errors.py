@@ -70,6 +70,11 @@ class SimulationError(RuntimeError):
         self.time = time
 
 
+class OutputError(RuntimeError):
+    """Writing the output failed (a full disk, a file-size limit, an I/O error); the
+    file holds every chunk completed before it (its message says up to when)."""
+
+
 def host_code(error) -> int:
     """The OR of the error bits of a state's ``error`` leaf, any batch shape (host call)."""
     return int(np.bitwise_or.reduce(np.asarray(error, dtype=np.int64).ravel(), initial=0))
@@ -92,5 +97,5 @@ def throw_if_stopped(error, t: float, suffix: str = "") -> None:
         raise SimulationError(message(code, t) + suffix, code, t)
 
 
-__all__ = ["Error", "OVERFLOW", "STOP", "SimulationError", "TABLE", "causes", "host_code", "message",
+__all__ = ["Error", "OVERFLOW", "OutputError", "STOP", "SimulationError", "TABLE", "causes", "host_code", "message",
            "throw_if_stopped"]

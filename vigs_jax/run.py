@@ -49,12 +49,17 @@ class WriterObserver(Observer):
         snaps, series, n = chunk.record
         w = self.writer
         if w is not None:
-            with critical():  # a signal waits until the chunk and its checkpoint are written
-                self._write(w, chunk, t0, snaps, series, n)
+            guarded_write(w, lambda: self._write(w, chunk, t0, snaps, series, n),
+                          _nbytes(snaps, series, chunk.state) + self.growth)
         if self.callback is not None:
             self.callback(chunk.t)
 
+    growth = 0  # bytes the last chunk added to the file (part of the next reservation)
+
     def _write(self, w, chunk, t0, snaps, series, n):
+        import os
+
+        size0 = os.path.getsize(w.path)
         spp = np.asarray(next(iter(series.values()))).shape[1]
         snap_dt = (chunk.t - t0) / n
         _write(w, t0 + snap_dt * np.arange(1, n + 1), snaps, t0 + self.sps * self.dt * np.arange(1, n * spp + 1),
@@ -63,6 +68,39 @@ class WriterObserver(Observer):
         if self.spf and self.done % self.spf == 0:
             w.append_fields(chunk.t, _host(self.model.fields(chunk.state, self.params)))
         w.write_checkpoint(chunk.state, chunk.t)
+        self.growth = max(0, os.path.getsize(w.path) - size0)
+
+
+def _nbytes(*trees) -> int:
+    """Bytes of every array leaf of ``trees`` (an upper bound on what one chunk writes, raw)."""
+    import jax
+
+    return sum(int(getattr(x, "nbytes", 0)) for t in trees for x in jax.tree_util.tree_leaves(t))
+
+
+def guarded_write(writer, write: Callable[[], None], nbytes: int) -> None:
+    """One chunk's writes as a unit: space reserved first (twice the raw bytes and 64 KiB
+    for HDF5's chunks and metadata), signals held until it is done, and on any failure
+    part-way the file rolled back to its last complete chunk and checkpoint, then one
+    :class:`~vigs_jax.errors.OutputError` naming the file and that time."""
+    from .errors import OutputError
+
+    try:
+        writer.reserve(2 * nbytes + 2**16)
+    except OutputError as e:
+        t = writer.checkpoint_time
+        raise OutputError(f"{e}; " + (f"the file holds every chunk up to t = {t:.6f} s" if t is not None
+                                      else "nothing was written")) from None
+    try:
+        with critical():  # a signal waits until the chunk and its checkpoint are written
+            write()
+    except (KeyboardInterrupt, OutputError):
+        raise
+    except Exception as e:
+        t = writer.rollback()
+        kept = f"it holds every chunk up to t = {t:.6f} s" if t is not None else "it may not open"
+        raise OutputError(f"{writer.path}: writing a chunk failed ({type(e).__name__}: "
+                          f"{str(e).splitlines()[0][:160] if str(e) else 'no message'}); {kept}") from e
 
 
 def simulate(cfg, out_path=None, state=None, t0: float = 0.0, dem=None, writer=None, progress: bool = True,
@@ -103,20 +141,22 @@ def simulate(cfg, out_path=None, state=None, t0: float = 0.0, dem=None, writer=N
             state = initial_state(cfg, model, params, progress=progress)
     except BaseException:
         if own_writer:  # nothing written yet: no stub file is left behind to block the next run
-            writer.close()
+            writer.close(quiet=True)
             remove_run_file(writer.path)
         raise
     wall0 = time.perf_counter()
     try:
         if writer is not None and t0 == 0.0 and writer.n_snapshots == 0:
-            with critical():
+            def initial():
                 writer.write_initial(model.particles(state).pos)
                 first = model.snapshot(state, params)
                 first["wall_y"] = np.zeros(())
                 _write(writer, [0.0], {key: np.asarray(v)[None] for key, v in first.items()}, None, None)
-                writer.write_checkpoint(state, 0.0)
                 if spf:
                     writer.append_fields(0.0, _host(model.fields(state, params)))
+                writer.write_checkpoint(state, 0.0)
+
+            guarded_write(writer, initial, 3 * _nbytes(state))
 
         def n_snap(t):
             done = int(round(t / snap_dt))
@@ -130,9 +170,15 @@ def simulate(cfg, out_path=None, state=None, t0: float = 0.0, dem=None, writer=N
         bar = ProgressObserver(progress_bar(end, label="t", enabled=progress), t0)
         obs = [WriterObserver(writer, model, params, sps, dt, spf, done0, on_chunk), bar]
         state, t, _ = runner.drive(step, state, t0, lambda t: int(round(t / snap_dt)) >= n_total, obs)
-    finally:
+    except BaseException:
         if own_writer:
-            writer.close()
+            empty = writer.f.id.valid and "checkpoint" not in writer.f["vigs_jax"]
+            writer.close(quiet=True)
+            if empty:  # failed before its first snapshot was committed: no stub file
+                remove_run_file(writer.path)
+        raise
+    if own_writer:
+        writer.close()
     return RunResult(state, t, None if writer is None else writer.path, time.perf_counter() - wall0, bar.replays)
 
 
@@ -219,6 +265,9 @@ def restart(path, duration: float | None = None, progress: bool = True) -> RunRe
     writer = io.RunWriter(path, cfg, model, mode="a")
     io.truncate_after(writer, t0)  # rows written after the checkpoint (a crash between append and checkpoint)
     try:
-        return simulate(cfg, state=state, t0=t0, dem=model, writer=writer, progress=progress, duration=end)
-    finally:
-        writer.close()
+        res = simulate(cfg, state=state, t0=t0, dem=model, writer=writer, progress=progress, duration=end)
+    except BaseException:
+        writer.close(quiet=True)
+        raise
+    writer.close()
+    return res

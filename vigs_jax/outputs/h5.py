@@ -78,8 +78,10 @@ def open_checked(path, fmt, version: int, what: str, mode="r"):
         raise ValueError(f"{p}: no such file (expected a {what})")
     if os.path.getsize(p) == 0:
         raise ValueError(f"{p}: empty file, not a {what}")
-    try:
-        f = h5py.File(p, mode)
+    if os.path.isdir(p):
+        raise ValueError(f"{p}: a folder, not a {what}")
+    try:  # readers take no HDF5 lock: a running file can be read (the writer's lock: outputs/lock.py)
+        f = h5py.File(p, mode, locking=False) if mode == "r" else h5py.File(p, mode)
     except OSError as e:
         raise ValueError(f"{p}: not a readable HDF5 file ({str(e).splitlines()[0][:120]}); "
                          f"a truncated or foreign file, not a {what}") from None

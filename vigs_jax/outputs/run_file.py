@@ -5,10 +5,12 @@ once per chunk, so after an exception or Ctrl-C it holds every complete chunk.
 """
 from __future__ import annotations
 
+import os
+
 import h5py
 import numpy as np
 
-from . import h5
+from . import h5, lock
 from .checkpoint import load_state, save_state
 from .schema import FIELDS, FORMAT, OBSERVABLES, PARTICLES, VERSION, by_key
 from .xdmf import append_xdmf, write_xdmf
@@ -31,11 +33,25 @@ class RunWriter:
         self.path = str(path)
         self.dt = cfg.time.dt  # nominal step: H5MD ``step`` = round(t / dt)
         if mode == "w":
-            self.f = h5py.File(self.path, "w")
-            self._create(cfg, dem)
+            self._fd = lock.acquire(self.path)  # before HDF5 truncates: a live file is never destroyed
+            try:
+                self.f = h5py.File(self.path, "w", locking=False)  # readers may open it (outputs/lock.py)
+                self._create(cfg, dem)
+                self.f[M].attrs["writer_pid"] = os.getpid()   # named by a refused second writer
+                self.f.flush()
+            except BaseException:
+                self._release()
+                raise
         else:
             h5.open_checked(self.path, FORMAT, VERSION, "vigs_jax run file").close()
-            self.f = h5py.File(self.path, mode)
+            self._fd = lock.acquire(self.path, create=False)
+            try:
+                self.f = h5py.File(self.path, mode, locking=False)
+                self.f[M].attrs["writer_pid"] = os.getpid()
+                self.f.flush()
+            except BaseException:
+                self._release()
+                raise
             self.particles = [q for q in PARTICLES if f"{P}/{q}" in self.f]
             self.series = [q for q in OBSERVABLES if q != "wall_displacement" and f"{O}/{q}" in self.f]
         self._xdmf_checked = False
@@ -94,6 +110,12 @@ class RunWriter:
         f.flush()
 
     @property
+    def checkpoint_time(self) -> float | None:
+        """Time [s] of the stored checkpoint (None before the first one)."""
+        g = self.f[M].get("checkpoint")
+        return None if g is None else float(g.attrs["time"])
+
+    @property
     def n_snapshots(self) -> int:
         return self.f[f"{SNAP_CLOCK}/time"].shape[0]
 
@@ -136,20 +158,108 @@ class RunWriter:
         self._xdmf_checked = True
 
     def write_checkpoint(self, state, t):
-        """Replace /vigs_jax/checkpoint with the pytree ``state`` at t [s]; flushes the file."""
+        """Replace /vigs_jax/checkpoint with the pytree ``state`` at t [s]; flushes the file.
+
+        Written beside the old one and moved in its place (a failure part-way leaves the
+        old checkpoint or the new one, never none: see :meth:`rollback`)."""
         m = self.f[M]
+        if "checkpoint_new" in m:
+            del m["checkpoint_new"]
+        save_state(m.create_group("checkpoint_new"), state, t)
         if "checkpoint" in m:
             del m["checkpoint"]
-        save_state(m.create_group("checkpoint"), state, t)
+        m.move("checkpoint_new", "checkpoint")
         self.f.flush()
+
+    def reserve(self, nbytes: int) -> None:
+        """Make sure the file can grow by ``nbytes`` before anything is written.
+
+        The space is allocated at the end of the file (``posix_fallocate``), so the
+        chunk's raw data and metadata land in blocks that already exist: a full disk
+        (ENOSPC) or a file-size limit (EFBIG, ``ulimit -f``) is met here, before the file
+        is touched, instead of in the middle of HDF5's metadata writes (which leaves a
+        file that no longer opens). HDF5 trims the file to its end-of-allocation at the
+        next flush. Raises :class:`~vigs_jax.errors.OutputError`."""
+        import os
+
+        from ..errors import OutputError
+
+        self.f.flush()
+        eoa = self.f.id.get_filesize()           # HDF5's end of allocation (<= the file's size)
+        size = os.path.getsize(self.path)
+        need = eoa + int(nbytes) - size          # a reservation left by the last chunk counts
+        if need <= 0:
+            return
+        try:  # through the lock's descriptor (an OFD lock survives other descriptors' closing anyway)
+            os.posix_fallocate(self._fd, size, need)
+        except OSError as e:
+            raise OutputError(f"{self.path}: cannot grow the file by {nbytes / 2**20:.2g} MiB for the next "
+                              f"chunk ({e.strerror or e}: a full disk or a file-size limit); stopped before writing it") from None
+
+    def rollback(self) -> float | None:
+        """After a failure inside a chunk's writes: keep (or finish moving in) a complete
+        checkpoint and drop every row after its time. Returns that time (None if the
+        file cannot be repaired from here)."""
+        try:
+            m = self.f[M]
+            if "checkpoint_new" in m:
+                if "checkpoint" in m:
+                    del m["checkpoint_new"]        # the old one is whole: the new chunk is dropped
+                else:
+                    m.move("checkpoint_new", "checkpoint")
+            if "checkpoint" not in m:
+                return None
+            t = float(m["checkpoint"].attrs["time"])
+            truncate_after(self, t)
+            self.f.flush()
+            return t
+        except Exception:
+            return None
 
     def flush(self):
         self.f.flush()
 
-    def close(self):
-        if self.f.id.valid:
+    def _release(self):
+        fd, self._fd = getattr(self, "_fd", None), None
+        if fd is not None:
+            try:
+                os.close(fd)
+            except OSError:
+                pass
+
+    def close(self, quiet: bool = False):
+        """Flush, close and release the lock; a failure is an :class:`~vigs_jax.errors.OutputError`
+        (``quiet``: ignored, when another error is already on its way)."""
+        if not self.f.id.valid:
+            self._release()
+            return
+        try:
             self.f.flush()
-            self.f.close()
+        except Exception as e:
+            try:
+                self.f.close()
+            except Exception:
+                pass
+            self._release()
+            if not quiet:
+                from ..errors import OutputError
+                raise OutputError(f"{self.path}: closing the file failed ({str(e).splitlines()[0][:160]})") from None
+            return
+        eoa = self.f.id.get_filesize()
+        self.f.close()
+        _trim(self.path, eoa)
+        self._release()
+
+
+def _trim(path, eoa: int) -> None:
+    """Drop the unused reservation past HDF5's end of allocation (what :meth:`RunWriter.reserve` added)."""
+    import os
+
+    try:
+        if os.path.getsize(path) > eoa > 0:
+            os.truncate(path, eoa)
+    except OSError:
+        pass
 
 
 def remove_run_file(path) -> None:

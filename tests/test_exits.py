@@ -1,0 +1,56 @@
+"""Clean exits (issue 17, item 3): Ctrl-C -> 130, SIGTERM -> 143, no crash, a valid file.
+
+The CLI runs a tiny scene in a subprocess; the signal is sent once the first
+chunk after t = 0 is in the file (polled read-only), and the file must then open
+with its checkpoint. ~30 s each (one small compile).
+"""
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import h5py
+import pytest
+import yaml
+
+from vigs_jax import config, io
+
+from test_run import TINY
+
+
+def _first_chunk_written(path) -> bool:
+    try:
+        with h5py.File(path, "r", locking=False) as f:
+            return f["particles/spheres/position/time"].shape[0] > 1 and "vigs_jax/checkpoint" in f
+    except Exception:  # not created yet, or caught between two writes
+        return False
+
+
+@pytest.mark.parametrize("sig, code, word", [(signal.SIGINT, 130, "interrupted"),
+                                             (signal.SIGTERM, 143, "SIGTERM")])
+def test_signal_exits_cleanly_and_leaves_a_valid_file(tmp_path, sig, code, word):
+    cfg_path = tmp_path / "tiny.yaml"
+    cfg_path.write_text(yaml.safe_dump(config.deep_update(TINY, {"time": {"duration": 5.0},
+                                                                 "precision": "float32"})))
+    out = tmp_path / "run.h5"
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(p for p in (os.path.dirname(os.path.dirname(
+        os.path.abspath(io.__file__))), os.environ.get("PYTHONPATH")) if p))
+    p = subprocess.Popen([sys.executable, "-m", "vigs_jax.cli", "run", str(cfg_path), "-o", str(out), "-q"],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+    try:
+        t0 = time.time()
+        while not _first_chunk_written(out):
+            assert p.poll() is None, p.communicate()[1]
+            assert time.time() - t0 < 300, "no chunk written in 300 s"
+            time.sleep(0.2)
+        p.send_signal(sig)
+        _, err = p.communicate(timeout=120)
+    finally:
+        if p.poll() is None:
+            p.kill()
+    assert p.returncode == code, err
+    assert word in err and "Traceback" not in err and "Segmentation" not in err, err
+    with io.open_run(out, min_snapshots=2, checkpoint=True) as run:
+        assert run.checkpoint_time == pytest.approx(run.times[-1])
+        assert run.n_snapshots == 1 + round(run.checkpoint_time * 400)
