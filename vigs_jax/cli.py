@@ -24,66 +24,16 @@ def _load(args):
 
 
 def _out_path(args, cfg_name: str, suffix: str) -> Path:
+    from .preflight import check_free, check_writable
+
     out = Path(args.output) if args.output else Path.cwd() / (Path(cfg_name).stem + suffix)
     if out.is_dir():
         out = out / (Path(cfg_name).stem + suffix)
     if out.exists() and not args.force:
         raise SystemExit(f"vigs: {out} exists; pass --force to overwrite or -o to choose another path")
     check_writable(out)
-    _check_free(out)
+    check_free(out)
     return out
-
-
-def _check_free(path) -> None:
-    """Before any compile: no live run holds ``path`` (its writer's lock, outputs/lock.py)."""
-    from .outputs.lock import FileBusy, check_free
-
-    try:
-        check_free(path)
-    except FileBusy as e:
-        raise SystemExit(f"vigs: {e}") from None
-
-
-def check_writable(out: Path) -> None:
-    """Before any compile: the output's folder exists and can be written (SystemExit naming it)."""
-    import os
-
-    parent = out.parent if str(out.parent) else Path(".")
-    if not parent.exists():
-        raise SystemExit(f"vigs: output folder {parent} does not exist (create it, or choose another -o)")
-    if not parent.is_dir():
-        raise SystemExit(f"vigs: output folder {parent} is not a folder")
-    if not os.access(parent, os.W_OK | os.X_OK):
-        raise SystemExit(f"vigs: output folder {parent} is not writable (choose another -o)")
-    if out.exists() and (out.is_dir() or not os.access(out, os.W_OK)):
-        raise SystemExit(f"vigs: output file {out} is not writable")
-
-
-def check_packing(cfg) -> None:
-    """Before any compile: initial.packing (or --packing) opens and holds scene.particles.count
-    spheres inside the container (SystemExit naming the file)."""
-    import numpy as np
-
-    from . import io
-
-    p = cfg.run.packing
-    if not p:
-        return
-    try:
-        pos = np.asarray(io.load_packing(p))
-    except ValueError as e:
-        raise SystemExit(f"vigs: --packing / initial.packing: {e}") from None
-    sc = cfg.scene
-    if pos.ndim != 2 or pos.shape[1] != 3:
-        raise SystemExit(f"vigs: {p}: a packing holds positions (N, 3), this file has shape {pos.shape}")
-    if pos.shape[0] != sc.n_particles:
-        raise SystemExit(f"vigs: {p}: packing holds {pos.shape[0]} spheres, scene.particles.count is "
-                         f"{sc.n_particles} (make it with `vigs pack` for this scene)")
-    r_xz = np.hypot(pos[:, 0], pos[:, 2]).max() if len(pos) else 0.0
-    if (not np.all(np.isfinite(pos)) or r_xz > sc.cyl_radius or pos[:, 1].min() < 0
-            or pos[:, 1].max() > sc.cyl_height):
-        raise SystemExit(f"vigs: {p}: packing does not lie inside this scene's container (radius "
-                         f"{sc.cyl_radius:g} m, height {sc.cyl_height:g} m): made for another scene")
 
 
 def cmd_run(args) -> int:
@@ -97,11 +47,12 @@ def cmd_run(args) -> int:
             raise SystemExit(f"vigs: --restart continues {args.restart} with its stored config in place; "
                              f"{', '.join(given)} cannot be combined with it (only --duration, the new end time)")
         from . import config, io
+        from .preflight import check_free
         from .run import check_span
         try:  # validated first: a file that cannot be restarted is one line, not a traceback
             with io.open_run(args.restart, checkpoint=True) as run:
                 t_ck, yaml_text = run.checkpoint_time, run.f["vigs_jax"].attrs["config"]
-            _check_free(args.restart)
+            check_free(args.restart)
             if not os.access(args.restart, os.W_OK):
                 raise ValueError(f"{args.restart}: run file is not writable (restart appends to it)")
         except ValueError as e:
@@ -121,6 +72,7 @@ def cmd_run(args) -> int:
         cfg = _load(args)
         from .run import check_span
         check_span(cfg.run.duration, 0.0, cfg.steps_per_series() * cfg.series_per_snapshot() * cfg.time.dt)
+        from .preflight import check_packing
         check_packing(cfg)
         out = _out_path(args, args.config, ".h5")
         set_precision(cfg.scene.dtype)
