@@ -245,6 +245,10 @@ CASES = [
     ("natconv-bad-key", ["natconv", _y({"grid": {"dy": 1}}), "-o", "{tmp}/n.h5"], 2, ["grid.dy"]),
     ("sweep-missing", ["sweep", "{tmp}/none.yaml", "-o", "{tmp}/s.h5"], 2, ["none.yaml"]),
     ("sweep-syntax", ["sweep", _t("base: [\n"), "-o", "{tmp}/s.h5"], 2, ["line"]),
+    ("sweep-num-processes-zero", ["sweep", "sweep_demo", "--num-processes", "0"], 1, ["--num-processes", ">= 1"]),
+    ("sweep-process-id", ["sweep", "sweep_demo", "--num-processes", "2", "--process-id", "2",
+                          "--coordinator", "h:1"], 1, ["--process-id", "0..1"]),
+    ("sweep-no-coordinator", ["sweep", "sweep_demo", "--num-processes", "2"], 1, ["--coordinator"]),
 ]
 
 

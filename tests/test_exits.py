@@ -1,8 +1,9 @@
 """Clean exits (issue 17, item 3): Ctrl-C -> 130, SIGTERM -> 143, no crash, a valid file.
 
 The CLI runs a tiny scene in a subprocess; the signal is sent once the first
-chunk after t = 0 is in the file (polled read-only), and the file must then open
-with its checkpoint. ~30 s each (one small compile).
+chunk after t = 0 is in the file (polled with plain h5py while the run is live,
+then read by ``vigs info``), and the file must then open with its checkpoint.
+~30 s each (one small compile).
 """
 import os
 import signal
@@ -20,8 +21,8 @@ from test_run import TINY
 
 
 def _first_chunk_written(path) -> bool:
-    try:
-        with h5py.File(path, "r", locking=False) as f:
+    try:  # plain h5py with its default locking: a reader polling a live run (issue 17, item 2)
+        with h5py.File(path, "r") as f:
             return f["particles/spheres/position/time"].shape[0] > 1 and "vigs_jax/checkpoint" in f
     except Exception:  # not created yet, or caught between two writes
         return False
@@ -44,6 +45,8 @@ def test_signal_exits_cleanly_and_leaves_a_valid_file(tmp_path, sig, code, word)
             assert p.poll() is None, p.communicate()[1]
             assert time.time() - t0 < 300, "no chunk written in 300 s"
             time.sleep(0.2)
+        from vigs_jax.cli import main
+        assert main(["info", str(out)]) == 0            # `vigs info` reads the running file
         p.send_signal(sig)
         _, err = p.communicate(timeout=120)
     finally:

@@ -25,6 +25,14 @@ N, SPP, K = 30, 10, 4          # spheres, series per snapshot, snapshots per chu
 SNAP_DT = 1 / 400.0
 
 
+def _env():
+    """The environment of a child process, with this checkout's vigs_jax first on the path."""
+    import vigs_jax
+
+    root = os.path.dirname(os.path.dirname(os.path.abspath(vigs_jax.__file__)))
+    return dict(os.environ, PYTHONPATH=os.pathsep.join(p for p in (root, os.environ.get("PYTHONPATH")) if p))
+
+
 def _writer(path):
     from vigs_jax.models import build
     from vigs_jax.outputs import RunWriter
@@ -145,6 +153,8 @@ def test_file_size_limits_stop_cleanly(tmp_path):
     script = textwrap.dedent(f"""
         import resource, sys
         sys.path.insert(0, {os.path.dirname(__file__)!r})
+        from vigs_jax._platform import set_precision
+        set_precision("float64")
         from test_write_failures import _writer, _write_initial, _observer, _chunk
         from vigs_jax.errors import OutputError
         soft, hard = resource.getrlimit(resource.RLIMIT_FSIZE)
@@ -168,7 +178,7 @@ def test_file_size_limits_stop_cleanly(tmp_path):
                 print(size, "OTHER", type(e).__name__, e)
             resource.setrlimit(resource.RLIMIT_FSIZE, (soft, hard))
     """)
-    r = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=300)
+    r = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=300, env=_env())
     assert r.returncode == 0 and "Traceback" not in r.stderr, r.stderr
     lines = [ln for ln in r.stdout.splitlines() if ln.split()[0].isdigit()]
     assert len(lines) == len(sizes), r.stdout
@@ -197,6 +207,8 @@ def test_one_writer_per_file_readers_welcome(tmp_path, capsys):
     script = textwrap.dedent(f"""
         import sys, time
         sys.path.insert(0, {os.path.dirname(__file__)!r})
+        from vigs_jax._platform import set_precision
+        set_precision("float64")
         from test_write_failures import _writer, _write_initial, _observer, _chunk
         w, _ = _writer({str(path)!r})
         _write_initial(w)
@@ -205,8 +217,11 @@ def test_one_writer_per_file_readers_welcome(tmp_path, capsys):
         sys.stdin.readline()
         w.close()
     """)
+    import signal
+
+    handlers = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}  # `main(["run"...])` sets them
     p = subprocess.Popen([sys.executable, "-c", script], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
-                         stderr=subprocess.PIPE, text=True)
+                         stderr=subprocess.PIPE, text=True, env=_env())
     try:
         assert p.stdout.readline().strip() == "ready", p.stderr.read()
         before = path.read_bytes()
@@ -225,8 +240,44 @@ def test_one_writer_per_file_readers_welcome(tmp_path, capsys):
         with h5py.File(path, "r") as f:                         # plain h5py, default locking
             assert f["particles/spheres/position/value"].shape[0] == 5
     finally:
+        for s_, h in handlers.items():
+            signal.signal(s_, h)
         p.communicate("\n", timeout=60)
     assert p.returncode == 0
     _check_consistent(path, 1)
     w = RunWriter(path, config.from_dict(TINY), None, mode="a")     # free again once it ended
     w.close()
+
+
+def test_failure_before_the_first_snapshot_leaves_no_file(tmp_path):
+    """simulate() creates its file first; a failure while making the initial state removes it
+    (a stub would block the next run with "exists")."""
+    from vigs_jax.run import simulate
+
+    np.savez(tmp_path / "p7.npz", position=np.zeros((7, 3)))
+    cfg = config.from_dict(config.deep_update(TINY, {"initial": {"packing": str(tmp_path / "p7.npz")}}))
+    with pytest.raises(config.ConfigError, match="holds 7 spheres"):
+        simulate(cfg, tmp_path / "o.h5", progress=False)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["p7.npz"]
+
+
+def test_failure_between_deleting_and_moving_the_checkpoint_keeps_the_new_one(tmp_path, monkeypatch):
+    """The new checkpoint is complete when the old one is deleted: the rollback moves it in,
+    so the chunk it belongs to is kept."""
+    w, _ = _writer(tmp_path / "mv.h5")
+    _write_initial(w)
+    obs = _observer(w)
+    obs.on_chunk(_chunk(0), 0.0)
+    real_move, calls = h5py.Group.move, [0]
+
+    def move(self, a, b):
+        calls[0] += 1
+        if calls[0] == 1:
+            raise OSError(5, "Input/output error (injected)")
+        return real_move(self, a, b)
+    monkeypatch.setattr(h5py.Group, "move", move)
+    with pytest.raises(OutputError, match=f"t = {2 * K * SNAP_DT:.6f} s"):
+        obs.on_chunk(_chunk(1), K * SNAP_DT)
+    monkeypatch.undo()
+    w.close()
+    _check_consistent(tmp_path / "mv.h5", 2)

@@ -72,7 +72,9 @@ def cmd_run(args) -> int:
         cfg = _load(args)
         from .run import check_span
         check_span(cfg.run.duration, 0.0, cfg.steps_per_series() * cfg.series_per_snapshot() * cfg.time.dt)
+        from .config.checks import check_insertion
         from .preflight import check_packing
+        check_insertion(cfg)
         check_packing(cfg)
         out = _out_path(args, args.config, ".h5")
         set_precision(cfg.scene.dtype)
@@ -110,8 +112,13 @@ def cmd_sweep(args) -> int:
 
 def cmd_pack(args) -> int:
     from ._platform import set_precision
+    from .config.checks import check_insertion
 
     cfg = _load(args)
+    import dataclasses
+
+    sec = cfg.sections  # pack always inserts, whatever initial.packing says
+    check_insertion(dataclasses.replace(sec, initial=dataclasses.replace(sec.initial, packing=None)))
     out = _out_path(args, args.config, "_packing.npz")
     set_precision(cfg.scene.dtype)
     import jax
@@ -128,7 +135,11 @@ def cmd_pack(args) -> int:
     pos = random_insertion(sc.n_particles, sc.radius, sc.cyl_radius, insertion_floor(sc),
                            cfg.run.fill_fraction, cfg.run.seed)
     state, info = settle(cfg, dem, params, dem.init_state(pos, params), progress=not args.quiet)
-    io.save_packing(out, state.pos, cfg.to_yaml(), info)
+    try:
+        io.save_packing(out, state.pos, cfg.to_yaml(), info)
+    except OSError as e:
+        from .errors import OutputError
+        raise OutputError(f"{out}: writing the packing failed ({e.strerror or e}); nothing was written") from None
     print(f"vigs: settled packing ({info['time']:.3f} s, E_TK/N = {info['ke_per_particle']:.2e} J) -> {out}",
           file=sys.stderr)
     return 0
@@ -137,7 +148,10 @@ def cmd_pack(args) -> int:
 def cmd_validate(args) -> int:
     from .config import collision_time_limit
 
+    from .config.checks import check_insertion
+
     cfg = _load(args)
+    check_insertion(cfg)
     tc, v = collision_time_limit(cfg)
     print(f"{args.config}: ok — {cfg.scene.n_particles} spheres, dt = {float(cfg.params.dt):g} s = t_c/{tc / float(cfg.params.dt):.1f} "
           f"(t_c = {tc:.3g} s at {v:.3g} m/s)")
@@ -329,6 +343,14 @@ def main(argv=None) -> int:
     if not getattr(args, "fn", None):
         ap.print_help()
         return 2
+    if args.cmd == "sweep":  # multi-host options that would be ignored or fail inside jax
+        if args.num_processes < 1:
+            raise SystemExit(f"vigs: --num-processes = {args.num_processes} must be >= 1")
+        if not 0 <= args.process_id < args.num_processes:
+            raise SystemExit(f"vigs: --process-id = {args.process_id} must be in 0..{args.num_processes - 1} "
+                             f"(--num-processes = {args.num_processes})")
+        if args.num_processes > 1 and not args.coordinator:
+            raise SystemExit(f"vigs: --num-processes = {args.num_processes} needs --coordinator HOST:PORT")
     if args.cmd == "sweep" and (args.num_processes > 1 or args.coordinator):
         # before anything touches a jax backend (importing the DEM does): every
         # process joins one global device mesh
@@ -362,7 +384,8 @@ def main(argv=None) -> int:
     except KeyboardInterrupt as e:
         code = getattr(e, "exit_code", 130)
         what = "terminated (SIGTERM)" if code == 143 else "interrupted"
-        print(f"\nvigs: {what}; the output file holds every complete chunk", file=sys.stderr)
+        print(f"\nvigs: {what}; the output file holds every complete chunk (none is left if it stopped "
+              "before the first snapshot)", file=sys.stderr)
         if argv is None:  # the command line: end here, without interpreter teardown (module signals)
             _hard_exit(code)
         return code

@@ -34,6 +34,24 @@ def load_packing(path) -> np.ndarray:
 
 
 def save_packing(path, pos, cfg_yaml: str, settle_info: dict) -> None:
-    """A packing file: position (N, 3) [m], the config YAML and the settling info."""
-    np.savez(path, position=np.asarray(pos), config=cfg_yaml,
-             **{k: np.asarray(v) for k, v in settle_info.items()})
+    """A packing file: position (N, 3) [m], the config YAML and the settling info.
+
+    Written to a side file and renamed into place: a full disk leaves no partial file
+    (the OSError propagates; the CLI reports it as an output error)."""
+    import os
+
+    p = str(path)
+    if not p.endswith(".npz"):  # what np.savez(path) did
+        p += ".npz"
+    tmp = p + ".part"
+    try:
+        with open(tmp, "wb") as fh:
+            np.savez(fh, position=np.asarray(pos), config=cfg_yaml,
+                     **{k: np.asarray(v) for k, v in settle_info.items()})
+        os.replace(tmp, p)
+    except BaseException:
+        try:
+            os.remove(tmp)
+        except OSError:
+            pass
+        raise

@@ -172,7 +172,10 @@ def run(cfg: NatConvConfig, out=None, progress: bool = True) -> dict:
             info["steps"] += k
             info["umax"] = row[5]
             if writer is not None:
-                writer.check(row, ch.state, grid)
+                from .outputs.signals import critical
+
+                with critical():  # a signal waits until the check row is written (outputs/signals.py)
+                    writer.check(row, ch.state, grid)
             bar.update(row[0], note=f"{row[0] / nums['thermal_time_s']:.3f} H^2/kappa, r_T {row[1]:.2e}, "
                                     f"r_u {row[2]:.2e}, |u|max {row[5]:.3e} m/s, Q_bottom {row[3]:.4g} K m")
 

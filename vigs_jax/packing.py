@@ -99,6 +99,9 @@ def initial_state(cfg, dem, params, progress: bool = True):
             raise ConfigError(f"'initial.packing' = {cfg.run.packing!r} holds {pos.shape[0]} spheres, "
                               f"scene.particles.count is {sc.n_particles}")
         return dem.init_state(pos, params)
+    from .config.checks import check_insertion
+
+    check_insertion(cfg)  # before inserting (1e6 spheres used to sit in insertion for minutes)
     pos = random_insertion(sc.n_particles, sc.radius, sc.cyl_radius, insertion_floor(sc),
                            cfg.run.fill_fraction, cfg.run.seed)
     top = pos[:, 1].max() + sc.radius

@@ -57,9 +57,7 @@ class WriterObserver(Observer):
     growth = 0  # bytes the last chunk added to the file (part of the next reservation)
 
     def _write(self, w, chunk, t0, snaps, series, n):
-        import os
-
-        size0 = os.path.getsize(w.path)
+        eoa0 = w.f.id.get_filesize()  # HDF5's end of allocation: what the file really needs
         spp = np.asarray(next(iter(series.values()))).shape[1]
         snap_dt = (chunk.t - t0) / n
         _write(w, t0 + snap_dt * np.arange(1, n + 1), snaps, t0 + self.sps * self.dt * np.arange(1, n * spp + 1),
@@ -68,7 +66,7 @@ class WriterObserver(Observer):
         if self.spf and self.done % self.spf == 0:
             w.append_fields(chunk.t, _host(self.model.fields(chunk.state, self.params)))
         w.write_checkpoint(chunk.state, chunk.t)
-        self.growth = max(0, os.path.getsize(w.path) - size0)
+        self.growth = max(0, w.f.id.get_filesize() - eoa0)
 
 
 def _nbytes(*trees) -> int:
@@ -91,16 +89,16 @@ def guarded_write(writer, write: Callable[[], None], nbytes: int) -> None:
         t = writer.checkpoint_time
         raise OutputError(f"{e}; " + (f"the file holds every chunk up to t = {t:.6f} s" if t is not None
                                       else "nothing was written")) from None
-    try:
-        with critical():  # a signal waits until the chunk and its checkpoint are written
+    with critical():  # a signal waits until the chunk and its checkpoint are written (or rolled back)
+        try:
             write()
-    except (KeyboardInterrupt, OutputError):
-        raise
-    except Exception as e:
-        t = writer.rollback()
-        kept = f"it holds every chunk up to t = {t:.6f} s" if t is not None else "it may not open"
-        raise OutputError(f"{writer.path}: writing a chunk failed ({type(e).__name__}: "
-                          f"{str(e).splitlines()[0][:160] if str(e) else 'no message'}); {kept}") from e
+        except (KeyboardInterrupt, OutputError):
+            raise
+        except Exception as e:
+            t = writer.rollback()
+            kept = f"it holds every chunk up to t = {t:.6f} s" if t is not None else "it may not open"
+            raise OutputError(f"{writer.path}: writing a chunk failed ({type(e).__name__}: "
+                              f"{str(e).splitlines()[0][:160] if str(e) else 'no message'}); {kept}") from e
 
 
 def simulate(cfg, out_path=None, state=None, t0: float = 0.0, dem=None, writer=None, progress: bool = True,
@@ -172,7 +170,10 @@ def simulate(cfg, out_path=None, state=None, t0: float = 0.0, dem=None, writer=N
         state, t, _ = runner.drive(step, state, t0, lambda t: int(round(t / snap_dt)) >= n_total, obs)
     except BaseException:
         if own_writer:
-            empty = writer.f.id.valid and "checkpoint" not in writer.f["vigs_jax"]
+            try:
+                empty = writer.checkpoint_time is None
+            except Exception:  # a file HDF5 can no longer read: keep it for inspection
+                empty = False
             writer.close(quiet=True)
             if empty:  # failed before its first snapshot was committed: no stub file
                 remove_run_file(writer.path)

@@ -103,25 +103,36 @@ RCP = 0.64
 
 
 def check_fit(s: Sections) -> None:
-    """Before any compile: do N spheres fit above the layer (random close packing bound),
-    and does random insertion's column (at initial.fill_fraction) fit below the lid?
-    The same column as ``dem.geometry.random_insertion`` above ``packing.insertion_floor``."""
-    sc, ini, vib = s.scene, s.initial, s.vibration
+    """Before any compile: do N spheres fit above the layer (random close packing bound)?
+    Part of :func:`validate`: no bed of these spheres fits in this container."""
+    sc, vib = s.scene, s.vibration
     n, d, R, H = sc.particles.count, sc.particles.diameter, sc.container.radius, sc.container.height
-    r = d / 2
     v_spheres = n * math.pi * d**3 / 6.0
-    above = sc.wall.height + vib.amplitude + r if sc.wall.enabled else 0.0   # the layer's highest reach
+    above = sc.wall.height + vib.amplitude + d / 2 if sc.wall.enabled else 0.0   # the layer's highest reach
     v_free = math.pi * R**2 * max(H - above, 0.0)
     _require(v_spheres <= RCP * v_free, "scene.particles.count", n,
              f"<= {int(RCP * v_free / (math.pi * d**3 / 6.0))}: {n} spheres of d = {d:g} m need "
              f"{v_spheres:.3g} m^3, more than random close packing ({RCP}) of the {v_free:.3g} m^3 above the "
              f"layer in scene.container (radius {R:g} m, height {H:g} m)")
+
+
+def check_insertion(cfg) -> None:
+    """Before any compile (and before inserting): does random insertion's column at
+    initial.fill_fraction fit below the lid? The column of ``dem.geometry.random_insertion``
+    above ``packing.insertion_floor``. Not part of :func:`validate` (a scene whose spheres are
+    placed by hand never inserts); ``vigs validate``, ``run`` and ``pack`` call it, and
+    ``packing.initial_state`` before inserting. ``cfg``: a Config, Sections or mapping."""
+    s = _sections(cfg)
+    sc, ini = s.scene, s.initial
     if ini.packing:
         return   # a saved packing is not inserted
+    n, d, R, H = sc.particles.count, sc.particles.diameter, sc.container.radius, sc.container.height
+    r = d / 2
+    v_spheres = n * math.pi * d**3 / 6.0
     floor = sc.wall.height + r + 0.1 * d if sc.wall.enabled else 0.0
     column = v_spheres / (ini.fill_fraction * math.pi * R**2) + 2 * r
     top = floor + r + column + r
-    _require(top <= H, "scene.container.height", H,
+    _require(top <= H * (1 + 1e-9), "scene.container.height", H,
              f">= {top:.4g} m, the top of random insertion's column of {n} spheres at initial.fill_fraction = "
              f"{ini.fill_fraction} (raise initial.fill_fraction up to 0.35, or the height, or use a saved "
              "initial.packing)")

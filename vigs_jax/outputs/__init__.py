@@ -42,7 +42,14 @@ An immersed run adds::
     RUN.xdmf                            next to the file, entries appended (outputs.xdmf)
 
 Every element is appended chunk by chunk and the file flushed once per chunk, so
-after an exception or Ctrl-C it holds every complete chunk. Sweep and
+after an exception or Ctrl-C it holds every complete chunk. A chunk's writes are
+one unit (``run.guarded_write``): space reserved first (a full disk stops the run
+before the file is touched), the checkpoint written beside the old one
+(``/vigs_jax/checkpoint_new``) and moved in, a failure part-way rolled back to
+the checkpoint, signals held until the unit ends (:mod:`.signals`). One writer per
+file: an fcntl lock taken before HDF5 opens it, the holder's pid in the
+``writer_pid`` attribute of /vigs_jax; readers open without HDF5 locking, so a
+running file can be read (:mod:`.lock`, docs/reliability.md). Sweep and
 natural-convection files: :mod:`.sweep_file`, :mod:`.natconv_file`.
 """
 from .checkpoint import load_state, save_state

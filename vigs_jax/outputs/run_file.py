@@ -5,6 +5,7 @@ once per chunk, so after an exception or Ctrl-C it holds every complete chunk.
 """
 from __future__ import annotations
 
+import errno
 import os
 
 import h5py
@@ -33,6 +34,7 @@ class RunWriter:
         self.path = str(path)
         self.dt = cfg.time.dt  # nominal step: H5MD ``step`` = round(t / dt)
         if mode == "w":
+            existed = os.path.exists(self.path)
             self._fd = lock.acquire(self.path)  # before HDF5 truncates: a live file is never destroyed
             try:
                 self.f = h5py.File(self.path, "w", locking=False)  # readers may open it (outputs/lock.py)
@@ -40,7 +42,11 @@ class RunWriter:
                 self.f[M].attrs["writer_pid"] = os.getpid()   # named by a refused second writer
                 self.f.flush()
             except BaseException:
+                if getattr(self, "f", None) is not None and self.f.id.valid:
+                    self.f.close()
                 self._release()
+                if not existed:  # no stub left behind
+                    remove_run_file(self.path)
                 raise
         else:
             h5.open_checked(self.path, FORMAT, VERSION, "vigs_jax run file").close()
@@ -178,10 +184,8 @@ class RunWriter:
         chunk's raw data and metadata land in blocks that already exist: a full disk
         (ENOSPC) or a file-size limit (EFBIG, ``ulimit -f``) is met here, before the file
         is touched, instead of in the middle of HDF5's metadata writes (which leaves a
-        file that no longer opens). HDF5 trims the file to its end-of-allocation at the
-        next flush. Raises :class:`~vigs_jax.errors.OutputError`."""
-        import os
-
+        file that no longer opens). What is left unused is trimmed at :meth:`close`.
+        Raises :class:`~vigs_jax.errors.OutputError`."""
         from ..errors import OutputError
 
         self.f.flush()
@@ -193,8 +197,11 @@ class RunWriter:
         try:  # through the lock's descriptor (an OFD lock survives other descriptors' closing anyway)
             os.posix_fallocate(self._fd, size, need)
         except OSError as e:
+            if e.errno not in _NO_ROOM:  # a filesystem without fallocate: no reservation, no stop
+                return
             raise OutputError(f"{self.path}: cannot grow the file by {nbytes / 2**20:.2g} MiB for the next "
-                              f"chunk ({e.strerror or e}: a full disk or a file-size limit); stopped before writing it") from None
+                              f"chunk ({e.strerror or e}: a full disk or a file-size limit); "
+                              "stopped before writing it") from None
 
     def rollback(self) -> float | None:
         """After a failure inside a chunk's writes: keep (or finish moving in) a complete
@@ -229,7 +236,14 @@ class RunWriter:
 
     def close(self, quiet: bool = False):
         """Flush, close and release the lock; a failure is an :class:`~vigs_jax.errors.OutputError`
-        (``quiet``: ignored, when another error is already on its way)."""
+        (``quiet``: ignored, when another error is already on its way). A signal that arrives
+        meanwhile is raised once the file is closed (outputs/signals.py)."""
+        from .signals import critical
+
+        with critical():
+            self._close(quiet)
+
+    def _close(self, quiet: bool):
         if not self.f.id.valid:
             self._release()
             return
@@ -245,21 +259,24 @@ class RunWriter:
                 from ..errors import OutputError
                 raise OutputError(f"{self.path}: closing the file failed ({str(e).splitlines()[0][:160]})") from None
             return
-        eoa = self.f.id.get_filesize()
         self.f.close()
-        _trim(self.path, eoa)
+        _trim(self.path)
         self._release()
 
 
-def _trim(path, eoa: int) -> None:
-    """Drop the unused reservation past HDF5's end of allocation (what :meth:`RunWriter.reserve` added)."""
-    import os
-
+def _trim(path) -> None:
+    """Drop the unused reservation (what :meth:`RunWriter.reserve` added) past the end of
+    allocation that the closed file's superblock records."""
     try:
+        with h5py.File(path, "r", locking=False) as f:
+            eoa = f.id.get_filesize()
         if os.path.getsize(path) > eoa > 0:
             os.truncate(path, eoa)
-    except OSError:
+    except (OSError, ValueError):
         pass
+
+
+_NO_ROOM = {errno.ENOSPC, errno.EFBIG, errno.EDQUOT, errno.EIO}
 
 
 def remove_run_file(path) -> None:
