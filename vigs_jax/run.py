@@ -49,8 +49,9 @@ class WriterObserver(Observer):
         snaps, series, n = chunk.record
         w = self.writer
         if w is not None:
+            raw = _nbytes(snaps, series, chunk.state)
             guarded_write(w, lambda: self._write(w, chunk, t0, snaps, series, n),
-                          _nbytes(snaps, series, chunk.state) + self.growth)
+                          max(raw, (self.growth + raw // 2) // 2))  # reserves 2x: the last chunk's growth + raw/2
         if self.callback is not None:
             self.callback(chunk.t)
 
@@ -77,7 +78,7 @@ def _nbytes(*trees) -> int:
 
 
 def guarded_write(writer, write: Callable[[], None], nbytes: int) -> None:
-    """One chunk's writes as a unit: space reserved first (twice the raw bytes and 64 KiB
+    """One chunk's writes as a unit: space reserved first (twice ``nbytes`` and 64 KiB
     for HDF5's chunks and metadata), signals held until it is done, and on any failure
     part-way the file rolled back to its last complete chunk and checkpoint, then one
     :class:`~vigs_jax.errors.OutputError` naming the file and that time."""
