@@ -165,28 +165,37 @@ def cmd_validate(args) -> int:
 
 
 def cmd_info(args) -> int:
+    from .outputs.lock import read_live
+
+    try:  # a running file can be read; a read that meets the writer's flush is retried
+        lines = read_live(lambda: _info_lines(args.file), args.file)
+    except ValueError as e:
+        raise SystemExit(f"vigs: {e}") from None
+    print("\n".join(lines))
+    return 0
+
+
+def _info_lines(path) -> list:
     import h5py
 
     from .outputs import RunFile, h5, schema
 
-    try:  # run, sweep or natural-convection file, validated first
-        f = h5.open_checked(args.file, (schema.FORMAT, schema.SWEEP_FORMAT, schema.NATCONV_FORMAT), schema.VERSION,
-                            "vigs_jax output file")
-    except ValueError as e:
-        raise SystemExit(f"vigs: {e}") from None
-    with f:
+    out = []
+    # run, sweep or natural-convection file, validated first (ValueError)
+    with h5.open_checked(path, (schema.FORMAT, schema.SWEEP_FORMAT, schema.NATCONV_FORMAT), schema.VERSION,
+                         "vigs_jax output file") as f:
         m = f["vigs_jax"].attrs
-        line = f"{args.file}: format {m.get('format')} version {m.get('version')} (vigs_jax {m.get('package_version')})"
+        line = f"{path}: format {m.get('format')} version {m.get('version')} (vigs_jax {m.get('package_version')})"
         if m.get("format") == schema.FORMAT and "particles/spheres/position" in f:
             run = RunFile(f)
             line += f", {run.n_snapshots} snapshots, checkpoint at t = {run.checkpoint_time} s"
-        print(line)
+        out.append(line)
 
         def show(name, obj):  # the checkpoint's leaves are internal: summarised by its time above
-            if isinstance(obj, h5py.Dataset) and not name.startswith("vigs_jax/checkpoint/"):
-                print(f"  /{name:<44} {str(obj.shape):<18} {obj.dtype}  [{obj.attrs.get('unit', '')}]")
+            if isinstance(obj, h5py.Dataset) and not name.startswith("vigs_jax/checkpoint"):
+                out.append(f"  /{name:<44} {str(obj.shape):<18} {obj.dtype}  [{obj.attrs.get('unit', '')}]")
         f.visititems(show)
-    return 0
+    return out
 
 
 def cmd_summary(args) -> int:
@@ -194,8 +203,10 @@ def cmd_summary(args) -> int:
 
     from .analysis import summarize_run
 
+    from .outputs.lock import read_live
+
     try:
-        s = summarize_run(args.file, t_from=args.t_from)
+        s = read_live(lambda: summarize_run(args.file, t_from=args.t_from), args.file)
     except ValueError as e:
         raise SystemExit(f"vigs: {e}") from None
     if not args.histogram:

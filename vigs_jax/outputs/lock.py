@@ -90,4 +90,35 @@ def check_free(path) -> None:
         raise _busy(p)
 
 
-__all__ = ["FileBusy", "acquire", "check_free", "holder_pid"]
+def is_live(path) -> bool:
+    """Whether a live writer holds ``path``."""
+    try:
+        check_free(path)
+    except FileBusy:
+        return True
+    return False
+
+
+def read_live(fn, path, tries: int = 8, wait_s: float = 0.25):
+    """``fn()`` (which opens and reads ``path``), retried while a live writer holds the file
+    and the read fails (a non-SWMR reader can meet a flush half-way: its view is then
+    inconsistent). Raises ValueError naming the file after ``tries`` failures; errors on a
+    file that no one is writing are raised at once."""
+    import time
+
+    for k in range(tries):
+        try:
+            return fn()
+        except (OSError, RuntimeError, KeyError, ValueError) as e:
+            transient = not isinstance(e, ValueError) or "not a readable HDF5 file" in str(e)
+            if not transient or not is_live(path):  # a real answer (too few snapshots ...) at once
+                raise
+            if k == tries - 1:
+                pid = holder_pid(path)
+                raise ValueError(f"{path}: changed while it was read ({tries} tries): it is being written by "
+                                 f"{'process ' + str(pid) if pid else 'another process'}; try again "
+                                 f"({type(e).__name__}: {str(e).splitlines()[0][:100] if str(e) else ''})") from None
+            time.sleep(wait_s)
+
+
+__all__ = ["FileBusy", "acquire", "check_free", "holder_pid", "is_live", "read_live"]
