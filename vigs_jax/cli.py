@@ -5,6 +5,7 @@ Precision is chosen here, once, from the config before any array is made.
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from pathlib import Path
 
@@ -23,11 +24,15 @@ def _load(args):
 
 
 def _out_path(args, cfg_name: str, suffix: str) -> Path:
+    from .preflight import check_free, check_writable
+
     out = Path(args.output) if args.output else Path.cwd() / (Path(cfg_name).stem + suffix)
     if out.is_dir():
         out = out / (Path(cfg_name).stem + suffix)
     if out.exists() and not args.force:
         raise SystemExit(f"vigs: {out} exists; pass --force to overwrite or -o to choose another path")
+    check_writable(out)
+    check_free(out)
     return out
 
 
@@ -35,17 +40,42 @@ def cmd_run(args) -> int:
     from ._platform import set_precision
 
     if args.restart:
+        given = [name for name, v in (("CONFIG", args.config), ("--output", args.output),
+                                      ("--precision", args.precision), ("--packing", args.packing),
+                                      ("--preset", args.preset), ("--force", args.force)) if v]
+        if given:  # the stored config and the file itself are used: these would be silently ignored
+            raise SystemExit(f"vigs: --restart continues {args.restart} with its stored config in place; "
+                             f"{', '.join(given)} cannot be combined with it (only --duration, the new end time)")
         from . import config, io
+        from .preflight import check_free
+        from .run import check_span
         try:  # validated first: a file that cannot be restarted is one line, not a traceback
-            io.open_run(args.restart, checkpoint=True).close()
+            with io.open_run(args.restart, checkpoint=True) as run:
+                t_ck, yaml_text = run.checkpoint_time, run.f["vigs_jax"].attrs["config"]
+            check_free(args.restart)
+            if not os.access(args.restart, os.W_OK):
+                raise ValueError(f"{args.restart}: run file is not writable (restart appends to it)")
         except ValueError as e:
             raise SystemExit(f"vigs: {e}") from None
-        cfg = config.from_yaml_text(io.read_config_yaml(args.restart), f"{args.restart}: stored config")
+        cfg = config.from_yaml_text(yaml_text, f"{args.restart}: stored config")
+        end = cfg.run.duration if args.duration is None else args.duration
+        check_span(end, t_ck, cfg.steps_per_series() * cfg.series_per_snapshot() * cfg.time.dt,
+                   "--duration (restart target)" if args.duration is not None else
+                   "time.duration (stored; pass --duration, the new end time)")
         set_precision(cfg.scene.dtype)
         from .run import restart
-        res = restart(args.restart, duration=args.duration, progress=not args.quiet)
+        print(f"vigs: restart of {args.restart} from t = {t_ck:g} s to {end:g} s", file=sys.stderr)
+        res = restart(args.restart, duration=end, progress=not args.quiet)
     else:
+        if args.config is None:
+            args.config = "demo"
         cfg = _load(args)
+        from .run import check_span
+        check_span(cfg.run.duration, 0.0, cfg.steps_per_series() * cfg.series_per_snapshot() * cfg.time.dt)
+        from .config.checks import check_insertion
+        from .preflight import check_packing
+        check_insertion(cfg)
+        check_packing(cfg)
         out = _out_path(args, args.config, ".h5")
         set_precision(cfg.scene.dtype)
         from .run import simulate
@@ -82,8 +112,13 @@ def cmd_sweep(args) -> int:
 
 def cmd_pack(args) -> int:
     from ._platform import set_precision
+    from .config.checks import check_insertion
 
     cfg = _load(args)
+    import dataclasses
+
+    sec = cfg.sections  # pack always inserts, whatever initial.packing says
+    check_insertion(dataclasses.replace(sec, initial=dataclasses.replace(sec.initial, packing=None)))
     out = _out_path(args, args.config, "_packing.npz")
     set_precision(cfg.scene.dtype)
     import jax
@@ -100,7 +135,11 @@ def cmd_pack(args) -> int:
     pos = random_insertion(sc.n_particles, sc.radius, sc.cyl_radius, insertion_floor(sc),
                            cfg.run.fill_fraction, cfg.run.seed)
     state, info = settle(cfg, dem, params, dem.init_state(pos, params), progress=not args.quiet)
-    io.save_packing(out, state.pos, cfg.to_yaml(), info)
+    try:
+        io.save_packing(out, state.pos, cfg.to_yaml(), info)
+    except OSError as e:
+        from .errors import OutputError
+        raise OutputError(f"{out}: writing the packing failed ({e.strerror or e}); nothing was written") from None
     print(f"vigs: settled packing ({info['time']:.3f} s, E_TK/N = {info['ke_per_particle']:.2e} J) -> {out}",
           file=sys.stderr)
     return 0
@@ -109,7 +148,10 @@ def cmd_pack(args) -> int:
 def cmd_validate(args) -> int:
     from .config import collision_time_limit
 
+    from .config.checks import check_insertion
+
     cfg = _load(args)
+    check_insertion(cfg)
     tc, v = collision_time_limit(cfg)
     print(f"{args.config}: ok — {cfg.scene.n_particles} spheres, dt = {float(cfg.params.dt):g} s = t_c/{tc / float(cfg.params.dt):.1f} "
           f"(t_c = {tc:.3g} s at {v:.3g} m/s)")
@@ -123,28 +165,37 @@ def cmd_validate(args) -> int:
 
 
 def cmd_info(args) -> int:
+    from .outputs.lock import read_live
+
+    try:  # a running file can be read; a read that meets the writer's flush is retried
+        lines = read_live(lambda: _info_lines(args.file), args.file)
+    except ValueError as e:
+        raise SystemExit(f"vigs: {e}") from None
+    print("\n".join(lines))
+    return 0
+
+
+def _info_lines(path) -> list:
     import h5py
 
     from .outputs import RunFile, h5, schema
 
-    try:  # run, sweep or natural-convection file, validated first
-        f = h5.open_checked(args.file, (schema.FORMAT, schema.SWEEP_FORMAT, schema.NATCONV_FORMAT), schema.VERSION,
-                            "vigs_jax output file")
-    except ValueError as e:
-        raise SystemExit(f"vigs: {e}") from None
-    with f:
+    out = []
+    # run, sweep or natural-convection file, validated first (ValueError)
+    with h5.open_checked(path, (schema.FORMAT, schema.SWEEP_FORMAT, schema.NATCONV_FORMAT), schema.VERSION,
+                         "vigs_jax output file") as f:
         m = f["vigs_jax"].attrs
-        line = f"{args.file}: format {m.get('format')} version {m.get('version')} (vigs_jax {m.get('package_version')})"
+        line = f"{path}: format {m.get('format')} version {m.get('version')} (vigs_jax {m.get('package_version')})"
         if m.get("format") == schema.FORMAT and "particles/spheres/position" in f:
             run = RunFile(f)
             line += f", {run.n_snapshots} snapshots, checkpoint at t = {run.checkpoint_time} s"
-        print(line)
+        out.append(line)
 
         def show(name, obj):  # the checkpoint's leaves are internal: summarised by its time above
-            if isinstance(obj, h5py.Dataset) and not name.startswith("vigs_jax/checkpoint/"):
-                print(f"  /{name:<44} {str(obj.shape):<18} {obj.dtype}  [{obj.attrs.get('unit', '')}]")
+            if isinstance(obj, h5py.Dataset) and not name.startswith("vigs_jax/checkpoint"):
+                out.append(f"  /{name:<44} {str(obj.shape):<18} {obj.dtype}  [{obj.attrs.get('unit', '')}]")
         f.visititems(show)
-    return 0
+    return out
 
 
 def cmd_summary(args) -> int:
@@ -152,8 +203,10 @@ def cmd_summary(args) -> int:
 
     from .analysis import summarize_run
 
+    from .outputs.lock import read_live
+
     try:
-        s = summarize_run(args.file, t_from=args.t_from)
+        s = read_live(lambda: summarize_run(args.file, t_from=args.t_from), args.file)
     except ValueError as e:
         raise SystemExit(f"vigs: {e}") from None
     if not args.histogram:
@@ -170,9 +223,15 @@ def cmd_analyze(args) -> int:
     from .analysis.report import analyze_run, key_scalars
 
     files = [args.file] + ([args.compare] if args.compare else [])
-    for fpath in files:
+    from .outputs import open_run
+
+    for fpath in files:  # every file validated up front: a bad --compare fails before the first analysis
         if not os.path.exists(fpath):
             raise SystemExit(f"vigs: {fpath}: no such run file")
+        try:
+            open_run(fpath, min_snapshots=2).close()
+        except ValueError as e:
+            raise SystemExit(f"vigs: {e}") from None
     for key, value, ok, limit in (("--voronoi-cells", args.voronoi_cells,
                                    args.voronoi_cells is None or args.voronoi_cells >= 2, ">= 2 cells per d"),
                                   ("--voronoi-directions", args.voronoi_directions, args.voronoi_directions >= 64,
@@ -210,7 +269,7 @@ def cmd_natconv(args) -> int:
     from ._platform import set_precision
 
     over = {}
-    if args.dx:
+    if args.dx is not None:  # 0 is a value (refused by the config check), not "not given"
         over["grid"] = {"dx": args.dx}
     cfg = natconv.load(args.config, over)
     out = _out_path(args, args.config, ".h5")
@@ -233,7 +292,7 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="vigs", description="Vibration-driven granular beds in JAX.")
     sub = ap.add_subparsers(dest="cmd")
     r = sub.add_parser("run", help="settle a bed and vibrate it, writing an HDF5 file")
-    r.add_argument("config", nargs="?", default="demo", help="YAML file or bundled name (default: demo)")
+    r.add_argument("config", nargs="?", default=None, help="YAML file or bundled name (default: demo)")
     r.add_argument("-o", "--output", help="output file or folder (default: ./<config>.h5)")
     r.add_argument("--duration", type=float, help="override time.duration [s]")
     r.add_argument("--precision", choices=("float32", "float64"))
@@ -295,6 +354,14 @@ def main(argv=None) -> int:
     if not getattr(args, "fn", None):
         ap.print_help()
         return 2
+    if args.cmd == "sweep":  # multi-host options that would be ignored or fail inside jax
+        if args.num_processes < 1:
+            raise SystemExit(f"vigs: --num-processes = {args.num_processes} must be >= 1")
+        if not 0 <= args.process_id < args.num_processes:
+            raise SystemExit(f"vigs: --process-id = {args.process_id} must be in 0..{args.num_processes - 1} "
+                             f"(--num-processes = {args.num_processes})")
+        if args.num_processes > 1 and not args.coordinator:
+            raise SystemExit(f"vigs: --num-processes = {args.num_processes} needs --coordinator HOST:PORT")
     if args.cmd == "sweep" and (args.num_processes > 1 or args.coordinator):
         # before anything touches a jax backend (importing the DEM does): every
         # process joins one global device mesh
@@ -302,8 +369,13 @@ def main(argv=None) -> int:
 
         jax.distributed.initialize(args.coordinator, num_processes=args.num_processes, process_id=args.process_id)
     from .config import ConfigError
-    from .run import SimulationError
+    from .errors import OutputError, SimulationError
+    from .outputs.lock import FileBusy
 
+    if args.cmd in ("run", "sweep", "pack", "natconv"):
+        from .outputs import signals
+
+        signals.install()  # SIGINT / SIGTERM: an exception between writes, never inside one
     try:
         return args.fn(args)
     except ConfigError as e:
@@ -312,9 +384,35 @@ def main(argv=None) -> int:
     except SimulationError as e:
         print(f"vigs: {e}", file=sys.stderr)
         return 3
-    except KeyboardInterrupt:
-        print("\nvigs: interrupted; the output file holds every complete chunk", file=sys.stderr)
-        return 130
+    except FileBusy as e:  # a live run holds the file (raced past the check before the compile)
+        print(f"vigs: {e}", file=sys.stderr)
+        return 1
+    except OutputError as e:  # a full disk, a file-size limit, an I/O error: the file is rolled back
+        print(f"vigs: output error: {e}", file=sys.stderr)
+        if argv is None:  # HDF5 may hold a failed handle: no interpreter teardown
+            _hard_exit(4)
+        return 4
+    except KeyboardInterrupt as e:
+        code = getattr(e, "exit_code", 130)
+        what = "terminated (SIGTERM)" if code == 143 else "interrupted"
+        print(f"\nvigs: {what}; the output file holds every complete chunk (none is left if it stopped "
+              "before the first snapshot)", file=sys.stderr)
+        if argv is None:  # the command line: end here, without interpreter teardown (module signals)
+            _hard_exit(code)
+        return code
+
+
+def _hard_exit(code: int):
+    """Flush and leave with ``code`` at once (files are already closed by the writers' finally
+    blocks): tearing down the interpreter with XLA's threads alive can crash after a signal."""
+    import os
+
+    for s in (sys.stdout, sys.stderr):
+        try:
+            s.flush()
+        except Exception:
+            pass
+    os._exit(code)
 
 
 if __name__ == "__main__":
