@@ -62,3 +62,16 @@ def trajectory(dem, state, params, n_rec, every=1, observe=None):
 
 def _basic(dem, s, p):
     return {"pos": s.pos, "vel": s.vel, "omega": s.omega, "force": s.force, "torque": s.torque}
+
+
+# The small bed of the run, CLI and immersed tests: 30 spheres on a layer, float64, two
+# vibration periods (0.04 s); settles in a few chunks.
+TINY_BED = {
+    "scene": {"particles": {"count": 30}, "container": {"radius": 0.025, "height": 0.1},
+              "wall": {"enabled": True, "height": 0.02}},
+    "vibration": {"amplitude": 0.004, "frequency": 50.0},
+    "time": {"dt": 1e-5, "duration": 0.04},                    # two vibration periods
+    "output": {"snapshot_rate": 400.0, "series_interval": 2.5e-4, "chunk_snapshots": 4},
+    "initial": {"fill_fraction": 0.3, "settle_max_time": 0.05, "settle_ke": 1.0},
+    "precision": "float64",
+}

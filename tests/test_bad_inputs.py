@@ -18,16 +18,9 @@ import yaml
 
 from vigs_jax import config
 from vigs_jax.cli import main
+from helpers import TINY_BED
 
-TINY = {
-    "scene": {"particles": {"count": 30}, "container": {"radius": 0.025, "height": 0.1},
-              "wall": {"enabled": True, "height": 0.02}},
-    "vibration": {"amplitude": 0.004, "frequency": 50.0},
-    "time": {"dt": 1e-5, "duration": 0.04},
-    "output": {"snapshot_rate": 400.0, "series_interval": 2.5e-4, "chunk_snapshots": 4},
-    "initial": {"fill_fraction": 0.3, "settle_max_time": 0.05, "settle_ke": 1.0},
-    "precision": "float64",
-}
+TINY = TINY_BED
 NATCONV = {"grid": {"dx": 0.0125}}
 
 

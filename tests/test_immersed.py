@@ -13,17 +13,10 @@ from vigs_jax.dem.model import DEMModel
 from vigs_jax.errors import Error, SimulationError
 from vigs_jax.models.coupled import CoupledModel, CoupledState
 from vigs_jax.run import chunk_fn, restart, simulate
+from helpers import TINY_BED
 
-TINY = {
-    "scene": {"particles": {"count": 30}, "container": {"radius": 0.025, "height": 0.1},
-              "wall": {"enabled": True, "height": 0.02}},
-    "vibration": {"amplitude": 0.004, "frequency": 50.0},
-    "time": {"dt": 1e-5, "duration": 0.02},
-    "output": {"snapshot_rate": 400.0, "series_interval": 2.5e-4, "chunk_snapshots": 4},
-    "initial": {"fill_fraction": 0.3, "settle_max_time": 0.05, "settle_ke": 1.0},
-    "fluid": {"enabled": True, "cells_per_diameter": 4, "coupling_interval": 15, "field_rate": 100.0},
-    "precision": "float64",
-}
+TINY = config.deep_update(TINY_BED, {"time": {"duration": 0.02}, "fluid": {
+    "enabled": True, "cells_per_diameter": 4, "coupling_interval": 15, "field_rate": 100.0}})
 
 
 @pytest.fixture(scope="module")

@@ -9,16 +9,9 @@ import yaml
 from vigs_jax import config, io
 from vigs_jax.dem.state import COUNT_COLUMNS
 from vigs_jax.run import SimulationError, restart, simulate
+from helpers import TINY_BED
 
-TINY = {
-    "scene": {"particles": {"count": 30}, "container": {"radius": 0.025, "height": 0.1},
-              "wall": {"enabled": True, "height": 0.02}},
-    "vibration": {"amplitude": 0.004, "frequency": 50.0},
-    "time": {"dt": 1e-5, "duration": 0.04},                    # two vibration periods
-    "output": {"snapshot_rate": 400.0, "series_interval": 2.5e-4, "chunk_snapshots": 4},
-    "initial": {"fill_fraction": 0.3, "settle_max_time": 0.05, "settle_ke": 1.0},
-    "precision": "float64",
-}
+TINY = TINY_BED
 
 
 @pytest.fixture(scope="module")

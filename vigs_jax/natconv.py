@@ -191,10 +191,8 @@ def run(cfg: NatConvConfig, out=None, progress: bool = True) -> dict:
             return True
         return False
 
-    flow_box = {"flow": flow, "t": 0.0}
     try:
-        flow_box["flow"], flow_box["t"], _ = runner.drive(chunk, flow, 0.0, lambda t: t >= s.max_time, [_Record()],
-                                                          stop_when=finished)
+        flow, _, _ = runner.drive(chunk, flow, 0.0, lambda t: t >= s.max_time, [_Record()], stop_when=finished)
     except KeyboardInterrupt:
         info["status"] = "interrupted"
         raise
@@ -209,7 +207,6 @@ def run(cfg: NatConvConfig, out=None, progress: bool = True) -> dict:
                    "u_max": umax, "grid_shape": list(grid.shape), "dx": grid.dx}
         if writer is not None:
             writer.close(summary)
-    flow = flow_box["flow"]
     summary["flow"] = flow
     summary["grid"] = grid
     summary["solid"] = solid

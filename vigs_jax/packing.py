@@ -13,6 +13,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .dem.geometry import random_insertion
+from .runner import Observer
 
 
 def insertion_floor(scene) -> float:
@@ -22,7 +23,7 @@ def insertion_floor(scene) -> float:
     return 0.0
 
 
-class _SettleProgress:
+class _SettleProgress(Observer):
     """The settling bar: simulated time against settle_max_time, E_TK/N as the note."""
 
     def __init__(self, cfg, enabled: bool):

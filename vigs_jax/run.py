@@ -164,8 +164,8 @@ def simulate(cfg, out_path=None, state=None, t0: float = 0.0, dem=None, writer=N
                 n = min(n, (done // spf + 1) * spf - done)
             return n
 
-        step = _tripping(runner.snapshot_stepper(_GuardTimed(model), params, steps_per_series=sps,
-                                                 series_per_snap=spp, snap_dt=snap_dt, n_snap=n_snap), sps * dt)
+        step = runner.snapshot_stepper(model, params, steps_per_series=sps, series_per_snap=spp, snap_dt=snap_dt,
+                                       n_snap=n_snap)
         bar = ProgressObserver(progress_bar(end, label="t", enabled=progress), t0)
         obs = [WriterObserver(writer, model, params, sps, dt, spf, done0, on_chunk), bar]
         state, t, _ = runner.drive(step, state, t0, lambda t: int(round(t / snap_dt)) >= n_total, obs)
@@ -182,48 +182,6 @@ def simulate(cfg, out_path=None, state=None, t0: float = 0.0, dem=None, writer=N
     if own_writer:
         writer.close()
     return RunResult(state, t, None if writer is None else writer.path, time.perf_counter() - wall0, bar.replays)
-
-
-GUARD_KEY = "_error_word"
-
-
-class _GuardTimed:
-    """The model with its error word added to every series record, so that a guard is
-    placed in time to one series interval (``steps_per_series`` DEM steps) rather than
-    to the end of the chunk. Everything else is the model's (delegated); it hashes
-    and compares as a distinct static model, so it compiles once beside the model."""
-
-    def __init__(self, model):
-        self._model = model
-
-    def __getattr__(self, name):
-        return getattr(self._model, name)
-
-    def __hash__(self):
-        return hash(("guard-timed", self._model))
-
-    def __eq__(self, other):
-        return isinstance(other, _GuardTimed) and other._model == self._model
-
-    def series(self, state, params):
-        return {**self._model.series(state, params), GUARD_KEY: self._model.error(state)}
-
-
-def _tripping(step, series_dt: float):
-    """A step whose stopped chunk carries, as its time, the end of the first series
-    interval in which a guard bit appeared (the runner reports Chunk.t)."""
-    from .errors import STOP
-
-    def tripped(state, t):
-        ch = step(state, t)
-        if ch.stop.any():
-            words = np.asarray(ch.record[1][GUARD_KEY], np.int64).reshape(-1)
-            hit = np.flatnonzero(words & int(STOP))
-            if hit.size:
-                ch = ch._replace(t=t + (int(hit[0]) + 1) * series_dt)
-        return ch
-
-    return tripped
 
 
 def check_span(end: float, t0: float, snap_dt: float, what: str = "time.duration") -> None:

@@ -30,23 +30,29 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .errors import OVERFLOW, STOP, SimulationError, message
+from .errors import OVERFLOW, STOP, SimulationError, throw_if_stopped
 
 
 # ---- compiled chunks ----------------------------------------------------------------
+
+#: key of the error word recorded at the end of every series interval of a chunk; the
+#: stepper reads it to place a guard in time (one series interval) and drops it
+ERROR_SERIES = "error_word"
+
 
 def chunk_body(model, steps_per_series: int, series_per_snap: int, n_snap: int, batched: bool = False):
     """The un-jitted chunk (for wrapping in ``shard_map``, see sweep.py).
 
     Returns ``run(state, params) -> (state, (snaps, series))``; snaps[k] has shape
-    (n_snap, [B,] ...) and series[k] (n_snap, series_per_snap, [B,] ...).
+    (n_snap, [B,] ...) and series[k] (n_snap, series_per_snap, [B,] ...). series holds the
+    model's series plus :data:`ERROR_SERIES`, the error word after each series interval.
     """
     vm = jax.vmap if batched else (lambda f: f)
     adv = model.advance_batched if batched else model.advance
 
     def series_block(s, p):
         s = adv(s, p, steps_per_series)
-        rec = vm(model.series)(s, p)
+        rec = {**vm(model.series)(s, p), ERROR_SERIES: vm(model.error)(s)}
         return vm(model.reset_counts)(s), rec
 
     def snap_block(s, p):
@@ -124,6 +130,14 @@ class Chunk(NamedTuple):
     record: Any         # whatever the chunk function returns for observers (snaps, series, ...)
     stop: np.ndarray    # (B,) guard bits of members that tripped in this chunk
     replays: int
+    stop_t: np.ndarray | None = None  # (B,) [s] end of the series interval in which each tripped
+
+
+def trip_time(chunk: Chunk) -> float:
+    """The earliest time [s] at which a member of a stopped chunk tripped a guard."""
+    if chunk.stop_t is None:
+        return chunk.t
+    return float(np.min(np.asarray(chunk.stop_t)[np.asarray(chunk.stop) != 0]))
 
 
 class Observer:
@@ -161,9 +175,8 @@ def drive(step: Callable[[Any, float], Chunk], state, t0: float, until: Callable
         while not until(t):
             ch = step(state, t)
             if policy == "raise" and ch.stop.any():
-                code = int(np.bitwise_or.reduce(ch.stop))
                 status = "stopped"
-                raise SimulationError(message(code, ch.t) + f" (last complete output at t = {t:.6f} s)", code, ch.t)
+                throw_if_stopped(ch.stop, trip_time(ch), f" (last complete output at t = {t:.6f} s)")
             replays += ch.replays
             for o in observers:
                 o.on_chunk(ch, t)
@@ -180,14 +193,16 @@ def drive(step: Callable[[Any, float], Chunk], state, t0: float, until: Callable
 def snapshot_stepper(model, params, *, steps_per_series: int, series_per_snap: int, snap_dt: float,
                      n_snap: Callable[[float], int], batched: bool = False, fit: bool = True,
                      max_replays: int = 6, fn=None, codes: Callable = member_codes, reallocate=None,
-                     failed: np.ndarray | None = None, restore=None):
+                     failed: np.ndarray | None = None, restore=None, gather_series: Callable = np.asarray):
     """A ``step`` for :func:`drive` over snapshot chunks of ``model``.
 
     ``n_snap(t)``: snapshots in the chunk starting at ``t``. ``fn``/``codes``/
     ``reallocate``: a sweep's sharded chunk and cross-process helpers (defaults:
     this process). ``failed`` (B,) is updated in place with members that trip a
     guard; ``restore(new, old, mask)`` puts those back (policy "mask").
-    Chunk.record = (snaps, series, n).
+    ``gather_series``: a series array -> host array with every member (a sweep all-gathers).
+    Chunk.record = (snaps, series, n); a stopped chunk carries ``stop_t``, the end of the
+    series interval in which each member's guard bit first appeared.
     """
     realloc = reallocate or (model.reallocate_batch if batched else model.reallocate)
 
@@ -201,9 +216,14 @@ def snapshot_stepper(model, params, *, steps_per_series: int, series_per_snap: i
             if restore is not None and ((stop != 0).any() or failed.any()):
                 new = restore(new, start, failed | (stop != 0))
             np.logical_or(failed, stop != 0, out=failed)
+        words = series.pop(ERROR_SERIES)
+        stop_t = None
+        if stop.any():
+            hit = (np.asarray(gather_series(words), np.int64).reshape(n * series_per_snap, -1) & int(STOP)) != 0
+            stop_t = t + (np.where(hit.any(0), hit.argmax(0), n * series_per_snap - 1) + 1) * snap_dt / series_per_snap
         if fit and not batched and not stop.any():
             new = model.fit(new, params)
-        return Chunk(new, t + n * snap_dt, (snaps, series, n), stop, r)
+        return Chunk(new, t + n * snap_dt, (snaps, series, n), stop, r, stop_t)
 
     return step
 

@@ -47,6 +47,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .config.sweep import SWEEP_KEYS, Sweep, load_sweep  # noqa: F401 - the spec part lives in config
+from .runner import Observer
 
 FORMAT = "vigs-sweep"
 from .outputs.schema import SUMMARY_COLUMNS, SUMMARY_UNITS  # noqa: E402,F401  (re-exported)
@@ -213,10 +214,11 @@ def batch_stepper(model, params, sps: int, spp: int, snap_dt: float, n_snap, mes
         model, params, steps_per_series=sps, series_per_snap=spp, snap_dt=snap_dt, n_snap=n_snap, batched=True,
         fit=False, max_replays=7, fn=lambda n: sharded_chunk_fn(model, sps, spp, n, mesh),
         codes=lambda e: _allgather(_local(e)), reallocate=lambda s, p, w: _reallocate(model, s, p, w, mesh),
-        failed=failed, restore=lambda new, old, m: _restore(model, new, old, m, mesh))
+        failed=failed, restore=lambda new, old, m: _restore(model, new, old, m, mesh),
+        gather_series=lambda v: _allgather_series(_local(v, 2), 2))
 
 
-class _BatchObserver:
+class _BatchObserver(Observer):
     """Per chunk of a batch: statuses of newly failed cases, the accumulator, the writer."""
 
     def __init__(self, sweep, idx, real, failed, status, writer, acc, series_dt: float):
@@ -229,7 +231,7 @@ class _BatchObserver:
         snaps, series, n = chunk.record
         for j in np.flatnonzero(chunk.stop):
             if self.real[j]:
-                self.status[int(self.idx[j])] = "failed: " + message(int(chunk.stop[j]), chunk.t)
+                self.status[int(self.idx[j])] = "failed: " + message(int(chunk.stop[j]), float(chunk.stop_t[j]))
         snaps_g = {key: _allgather_series(_local(v, 1), 1) for key, v in snaps.items()
                    if self.sweep.store_particles or key in ("pos", "vel", "wall_y")}
         series_g = {key: _allgather_series(_local(v, 2), 2) for key, v in series.items()}
@@ -242,9 +244,6 @@ class _BatchObserver:
         if self.writer:
             self.writer.write_chunk(self.done, self.idx[keep], keep, snaps_g, series_g)
         self.done += n
-
-    def close(self, status):
-        pass
 
 
 def _evaluate_batch(model):

@@ -201,10 +201,7 @@ class DEMModel:
 
     def fit(self, state, params):
         """Shrink buffers far larger than the bed needs now (sizing.fit)."""
-        s = self.particles(state)
-        if s.pos.ndim != 2:
-            return state
-        return self.canonical(self.with_particles(state, sizing.fit(self, s, params)))
+        return self.canonical(self.with_particles(state, sizing.fit(self, self.particles(state), params)))
 
     def stack(self, states):
         """A batch (leading axis) of single-scene states of equal capacities."""

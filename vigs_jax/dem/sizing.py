@@ -5,8 +5,8 @@ candidates, cell-list slots) has a static size. One rule sizes them all
 (:func:`resize`): each buffer is at least what the current positions need times
 ``scene.capacity_multiplier`` and at least what the caller asks for, rounded up
 by :func:`quantize` so that a run meets few distinct shapes (few compiles).
-``allocate`` (a new state), ``reallocate`` (after an overflow: 1.5x what
-overflowed) and ``fit`` (shrink a buffer grown far beyond the need) only choose
+``allocate`` (a new state), the model's ``reallocate`` (after an overflow: ``grown``,
+1.5x what overflowed) and ``fit`` (shrink a buffer grown far beyond the need) only choose
 what to ask for. All are host calls (they read array values).
 """
 from __future__ import annotations
@@ -136,11 +136,6 @@ def allocate(dem, pos, params, vel=None, omega=None) -> State:
     state = resize(dem, state, params, want)
     state = evaluate(dem, state, params)
     return state.set(counts=jnp.zeros((5,), jnp.int32))
-
-
-def reallocate(dem, state: State, params, which: int = int(OVERFLOW), factor: float = 1.5) -> State:
-    """A copy of ``state`` whose overflowed buffers (``which`` bits) are ``factor`` x larger."""
-    return resize(dem, state, params, grown(capacities(state), which, factor))
 
 
 def fit(dem, state: State, params, slack: float = 1.6) -> State:

@@ -23,6 +23,7 @@ takes sphere centres, velocities and angular velocities.
 """
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import jax
@@ -118,7 +119,7 @@ def max_cfl(u, grid: Grid, dt):
 
 def buoyancy(radius: float, rho_f, gravity, dtype):
     """Archimedes' force -rho_f V_p g on each sphere [N], (3,)."""
-    vol = (4.0 / 3.0) * 3.141592653589793 * radius**3
+    vol = (4.0 / 3.0) * math.pi * radius**3
     return (-rho_f * vol * gravity).astype(dtype)
 
 

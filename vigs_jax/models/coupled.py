@@ -63,11 +63,14 @@ class CoupledModel:
     def dtype(self):
         return self.dem.dtype
 
-    def __getattr__(self, name):
-        # static geometry of the DEM (wall_sites, spec, n_wall, nbr_fns) read through
-        if name in ("wall_sites", "spec", "n_wall", "nbr_fns"):
-            return getattr(self.dem, name)
-        raise AttributeError(name)
+    @property
+    def wall_sites(self):
+        """(Nw, 3) layer centres at rest [m]: the DEM's static geometry."""
+        return self.dem.wall_sites
+
+    @property
+    def spec(self):
+        return self.dem.spec
 
     # ---- state ----------------------------------------------------------------------
     def init_state(self, pos, params, vel=None, omega=None) -> CoupledState:

@@ -76,8 +76,3 @@ class Model(Protocol):
     def fit(self, state, params): ...
 
     def stack(self, states): ...
-
-
-def is_immersed(model) -> bool:
-    """Whether the model carries a fluid (its scene has a fluid section)."""
-    return model.scene.fluid is not None
