@@ -146,6 +146,8 @@ def validate_fluid(s: Sections) -> None:
     _require(fl.cells_per_diameter >= 2, "fluid.cells_per_diameter", fl.cells_per_diameter, ">= 2")
     _require(fl.coupling_interval >= 1, "fluid.coupling_interval", fl.coupling_interval, ">= 1")
     _require(1 <= fl.ib_iterations <= 8, "fluid.ib_iterations", fl.ib_iterations, "in [1, 8]")
+    _require(1 <= fl.substeps <= fl.coupling_interval, "fluid.substeps", fl.substeps,
+             f"in [1, fluid.coupling_interval = {fl.coupling_interval}]")
     _require(0 < fl.max_cfl <= 5.0, "fluid.max_cfl", fl.max_cfl,
              "in (0, 5] (the advecting velocity is capped at CFL 0.5, fluid/navier_stokes.py)")
     _require(fl.field_rate >= 0, "fluid.field_rate", fl.field_rate, ">= 0")
@@ -153,7 +155,7 @@ def validate_fluid(s: Sections) -> None:
     ny = c.height / dx
     _require(abs(ny - round(ny)) < 1e-6 * ny, "scene.container.height", c.height,
              f"a multiple of the fluid cell d/cells_per_diameter = {dx:g} m (the lids are cell faces)")
-    dt_f = s.time.dt * fl.coupling_interval
+    dt_f = s.time.dt * fl.coupling_interval / fl.substeps
     visc = fl.viscosity * dt_f / dx**2
     _require(visc <= 1.0 / 6.0, "fluid.coupling_interval", fl.coupling_interval,
              f"such that nu dt_f / dx^2 <= 1/6 (explicit viscous limit; now {visc:.3g} at dt_f = {dt_f:g} s, "

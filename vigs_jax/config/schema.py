@@ -134,7 +134,9 @@ class Fluid:
     cells_per_diameter: d / dx (Table I: 8); coupling_interval: DEM steps per fluid
     step (Table I: 15); ddt_voidfraction: d(alpha)/dt in the second projection
     (CFDEM useDDTvoidfraction, opt-in there too; see coupling.py); ib_iterations:
-    correction + projection passes (1 = cfdemSolverIB); max_cfl: the run stops when
+    correction + projection passes (1 = cfdemSolverIB); substeps: fluid steps of
+    dt_f / substeps per coupling interval, the spheres held at the interval's end
+    and their force the mean over the substeps (1 = cfdemSolverIB); max_cfl: the run stops when
     max|u| dt_f / dx exceeds it; field_rate: fluid-field snapshots per second [Hz]
     (0 = none).
     """
@@ -146,6 +148,7 @@ class Fluid:
     coupling_interval: int = 15
     ddt_voidfraction: bool = False
     ib_iterations: int = 1
+    substeps: int = 1
     max_cfl: float = 1.0
     field_rate: float = 0.0
 

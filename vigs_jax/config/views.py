@@ -69,6 +69,7 @@ class FluidScene:
       coupling_interval: DEM steps per fluid step.
       ddt_voidfraction: include d(alpha)/dt in the second projection (CFDEM).
       ib_iterations: velocity-correction + projection passes per fluid step.
+      substeps: fluid steps per coupling interval.
       max_cfl: CFL guard.
     """
 
@@ -79,6 +80,7 @@ class FluidScene:
     ddt_voidfraction: bool
     ib_iterations: int
     max_cfl: float
+    substeps: int = 1
 
 
 class Params(NamedTuple):

@@ -76,7 +76,7 @@ def poiseuille(radius_cells: int = 60, visc_number: float = 0.16, time_visc: flo
 
 
 def periodic_array(phi: float = 0.064, cells: int = 16, visc_number: float = 0.16, time_visc: float = 0.6,
-                   iterations: int = 3, dtype=jnp.float64):
+                   iterations: int = 3, dtype=jnp.float64, forcing: str = "cfdem", sigma_ref: float = 0.04):
     """Stokes flow through a simple cubic array (one fixed sphere in a periodic cube).
 
     Box L = ``cells`` dx, sphere radius from phi; body force G along x, Re << 1.
@@ -97,7 +97,8 @@ def periodic_array(phi: float = 0.064, cells: int = 16, visc_number: float = 0.1
     steps = int(round(time_visc / (visc_number * dx**2)))
 
     def body_fn(hh, _):
-        return ib_fluid_step(grid, hh, x, x, x, a, rho, nu, dt, body=body, iterations=iterations), None
+        return ib_fluid_step(grid, hh, x, x, x, a, rho, nu, dt, body=body, iterations=iterations,
+                             forcing=forcing, sigma_ref=sigma_ref), None
 
     h, _ = jax.jit(lambda hh: jax.lax.scan(body_fn, hh, None, length=steps))(h)
     u_mean = float(jnp.mean(h.u[0]))  # superficial velocity (volume average over the cell)

@@ -213,6 +213,42 @@ def correct_velocity(u, grid: Grid, coeffs):
     return tuple(out)
 
 
+def correct_velocity_consistent(u, grid: Grid, coeffs, visc_number, dt: float, sigma_ref: float, passes: int = 1):
+    """:func:`correct_velocity` with a blend that is consistent in time.
+
+    cfdemSolverIB's blend U <- (1 - T) U + T v_p is applied once per fluid step
+    whatever the step: in a partial cell the slip it leaves at steady state is
+    (1 - T) / T times the step's increment of U, so it vanishes as dt_f -> 0 (every
+    touched cell becomes rigid, the sphere grows by up to a cell) and grows at large
+    dt_f (the sphere shrinks): Zick & Homsy's K drifts from -38 % to +49 % between
+    nu dt_f / dx^2 = 0.15 and 0.01 at d/8 (docs/ib_time_consistency.md). Here the
+    blend is a relaxation at a rate fixed in physical time:
+    U <- U + T' (v_p - U), T' = 1 - (1 - T)^sigma, with
+    sigma = (nu dt_f / dx^2 + |U_c - v_p,c| dt_f / dx) / (sigma_ref * passes),
+    the viscous and the face's advective number of the step. At sigma = 1 (a step
+    of sigma_ref) it is cfdemSolverIB's blend; over a time t the relaxation is the
+    same whatever dt_f, so the steady slip is a property of the geometry. Fully
+    covered faces (T = 1) are rigid at every step as before.
+    visc_number: nu dt_f / dx^2; dt [s]; sigma_ref: the calibration (fluid.ib_sigma_ref);
+    passes: the correction passes of the step (the rate is shared among them).
+    """
+    out = []
+    for c, (t, r) in enumerate(coeffs):
+        uc = u[c] if grid.periodic[c] else jax.lax.slice_in_dim(u[c], 1, u[c].shape[c], axis=c)
+        full = t >= 1.0
+        part = t > 0.0
+        v_rig = r / jnp.where(part, t, 1.0)
+        sigma = (visc_number + jnp.abs(uc - v_rig) * (dt / grid.dx)) / (sigma_ref * passes)
+        teff = jnp.where(full, 1.0, jnp.where(part, -jnp.expm1(sigma * jnp.log1p(-jnp.where(full, 0.0, t))), 0.0))
+        new = uc + teff * (v_rig - uc)
+        if grid.periodic[c]:
+            out.append(new)
+        else:
+            wall = jnp.zeros_like(jax.lax.slice_in_dim(u[c], 0, 1, axis=c))
+            out.append(jnp.concatenate([wall, new], axis=c))
+    return tuple(out)
+
+
 def _coord(grid: Grid, axis: int, staggered: int, dtype):
     """Coordinate along ``axis`` of a field staggered along ``staggered``, broadcastable."""
     x = grid.faces(axis) if axis == staggered else grid.centers(axis)

@@ -68,7 +68,8 @@ def fluid_fraction(grid: Grid, cov, s_wall, s_p=None):
 
 
 def ib_fluid_step(grid: Grid, h: Hydro, x, v, w, radius: float, rho, nu, dt, n_force=None, body=None,
-                  ddt_voidfraction: bool = False, iterations: int = 1) -> Hydro:
+                  ddt_voidfraction: bool = False, iterations: int = 1, forcing: str = "cfdem",
+                  sigma_ref: float = 0.04) -> Hydro:
     """One fluid step with immersed spheres (steps 1-5 of the module docstring).
 
     Args:
@@ -78,6 +79,9 @@ def ib_fluid_step(grid: Grid, h: Hydro, x, v, w, radius: float, rho, nu, dt, n_f
       radius [m]; rho [kg/m^3]; nu [m^2/s]; dt: fluid step [s].
       n_force: forces are returned for the first ``n_force`` spheres (default all).
       body: optional (3,) body acceleration of the liquid [m/s^2] (validation cases).
+      forcing: "cfdem" (cfdemSolverIB's blend, once per pass) or "consistent"
+        (:func:`~vigs_jax.fluid.ib.correct_velocity_consistent`, calibrated by
+        ``sigma_ref``).
       iterations: correction + projection passes (multi-direct forcing, Luo et al.
         2007). One pass (cfdemSolverIB, the default) leaves the projection's leak
         through the spheres: at d/dx = 8 the force on a sphere of a simple cubic
@@ -103,7 +107,11 @@ def ib_fluid_step(grid: Grid, h: Hydro, x, v, w, radius: float, rho, nu, dt, n_f
         # materialised: otherwise XLA fuses the correction into its consumers (the
         # divergence reads every face twice, the gradient update once more) and
         # recomputes it there; 164-169 against 177-189 ms per d/8 step, side by side
-        u_c = jax.lax.optimization_barrier(ib.correct_velocity(u2, grid, coeffs))
+        if forcing == "consistent":
+            u_c = ib.correct_velocity_consistent(u2, grid, coeffs, nu * dt / grid.dx**2, dt, sigma_ref, iterations)
+        else:
+            u_c = ib.correct_velocity(u2, grid, coeffs)
+        u_c = jax.lax.optimization_barrier(u_c)
         impulse = impulse + rho * grid.cell_volume * jnp.stack([jnp.sum(u_c[c] - u2[c]) for c in range(3)])
         u2, phi = project(u_c, grid, solve, dt, source)
         p = p + phi

@@ -120,9 +120,24 @@ class CoupledModel:
         d = state.dem
         x, v, w = self.dem.all_motion(d, params)
         fl = self.scene.fluid
-        out = ib_fluid_step(self.grid, state.fluid, x, v, w, self.scene.radius, params.fluid_density,
-                            params.viscosity, params.dt * self.n_couple, n_force=self.scene.n_particles,
-                            ddt_voidfraction=fl.ddt_voidfraction, iterations=fl.ib_iterations)
+        m = fl.substeps
+
+        def sub(h):
+            return ib_fluid_step(self.grid, h, x, v, w, self.scene.radius, params.fluid_density,
+                                 params.viscosity, params.dt * self.n_couple / m, n_force=self.scene.n_particles,
+                                 ddt_voidfraction=fl.ddt_voidfraction, iterations=fl.ib_iterations)
+
+        out = sub(state.fluid)
+        if m > 1:
+            # the spheres held at the interval's end; the force held over the next
+            # interval is the mean of the substeps' (each from its step's start fields)
+            def more(acc, _):
+                h, f, t, j = acc
+                h = sub(h)
+                return (h, f + h.force, t + h.torque, j + h.impulse), None
+
+            (out, f, t, j), _ = jax.lax.scan(more, (out, out.force, out.torque, out.impulse), None, length=m - 1)
+            out = out.set(force=f / m, torque=t / m, impulse=j)
         # out.cfl is max|u| dt/dx: a NaN or inf anywhere in u reaches it (grid.max_abs
         # propagates both), so two reductions test everything (4 isfinite passes and
         # their reductions cost ~10 ms at d/8)
