@@ -200,6 +200,8 @@ CASES = [
     ("yaml-wall-height", ["validate", _y(_tiny(scene={"wall": {"height": 0.001}}))], 2, ["scene.wall.height"]),
     ("yaml-snapshot-rate", ["validate", _y(_tiny(output={"snapshot_rate": 0}))], 2, ["output.snapshot_rate"]),
     ("yaml-precision", ["validate", _y(_tiny(precision="float16"))], 2, ["precision"]),
+    ("yaml-layer-mass", ["validate", _y(_tiny(scene={"wall": {"layer_mass": "heavy"}}))], 2,
+     ["scene.wall.layer_mass", "heavy", "infinite"]),
     ("yaml-nan-gravity", ["validate", _t(yaml.safe_dump(TINY) + "gravity: [0, .nan, 0]\n")], 2, ["gravity"]),
     ("preset-unknown", ["validate", "{ok_yaml}", "--preset", "turbo"], 2, ["turbo"]),
     # ---- checks made before a compile (#17 item 5)

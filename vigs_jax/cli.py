@@ -147,9 +147,8 @@ def cmd_pack(args) -> int:
 
 def cmd_validate(args) -> int:
     from .config import collision_time_limit
-
     from .config.checks import check_insertion
-
+    from .dem.rebound import layer_line
     cfg = _load(args)
     check_insertion(cfg)
     tc, v = collision_time_limit(cfg)
@@ -161,6 +160,7 @@ def cmd_validate(args) -> int:
         print(f"  immersed: grid {'x'.join(map(str, fl.shape))} cells of {fl.dx:g} m (d/{cfg.fluid.cells_per_diameter}), "
               f"dt_f = {dt_f:g} s ({fl.coupling_interval} DEM steps), {fl.ib_iterations} IB pass(es), "
               f"CFL guard {fl.max_cfl:g}")
+    print(layer_line(cfg) or "  no vibrating layer")
     return 0
 
 

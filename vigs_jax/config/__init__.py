@@ -3,7 +3,7 @@
 A config file has these sections (all lengths in m, times in s, SI throughout)::
 
     scene:     particles {count, diameter}, container {radius, height},
-               wall {enabled, height}, neighbor {skin, capacity_multiplier},
+               wall {enabled, height, layer_mass (particle|infinite)}, neighbor {skin, capacity_multiplier},
                rolling_model (none|cdt|epsd2), limit_force, tangential_damping,
                count_split_height, max_overlap
     material:  density, youngs_modulus, poisson_ratio, restitution, friction,

@@ -14,6 +14,10 @@ from .typed import parse
 from .typed import require as _require
 
 
+#: scene.wall.layer_mass choices: m* of a sphere-layer contact is m/2 ('particle') or m ('infinite')
+LAYER_MASSES = ("particle", "infinite")
+
+
 def _sections(cfg) -> Sections:
     """A :class:`Sections` from Sections, a Config or a (merged) mapping such as ``cfg.raw``."""
     if isinstance(cfg, Sections):
@@ -74,6 +78,9 @@ def validate(s) -> None:
     _require(vib.amplitude >= 0, "vibration.amplitude", vib.amplitude, ">= 0")
     _require(vib.frequency >= 0, "vibration.frequency", vib.frequency, ">= 0")
     _require(vib.ramp_cycles >= 0, "vibration.ramp_cycles", vib.ramp_cycles, ">= 0")
+    # Literal already refuses a bad YAML value; this catches Sections built in code (dataclasses do not check)
+    _require(w.layer_mass in LAYER_MASSES, "scene.wall.layer_mass", w.layer_mass,
+             "'particle' (m* = m/2 for sphere-layer contacts, as LIGGGHTS) or 'infinite' (m* = m)")
     if w.enabled:
         lo = vib.amplitude + d / 2
         _require(w.height >= lo, "scene.wall.height", w.height,

@@ -135,6 +135,7 @@ def from_dict(user: dict | None = None) -> Config:
         max_overlap=sc.max_overlap,
         dtype=s.precision,
         fluid=_fluid_scene(s),
+        layer_mass=sc.wall.layer_mass,
     )
     params = make_params(
         np.dtype(s.precision),

@@ -35,10 +35,19 @@ class Container:
 
 @_section
 class Wall:
-    """``scene.wall``: whether the vibrating layer of spheres exists, and its mean centre height [m]."""
+    """``scene.wall``: whether the vibrating layer of spheres exists, and its mean centre height [m].
+
+    layer_mass: the effective mass m* of a sphere-layer contact. 'particle' (default,
+    as LIGGGHTS' ``fix move`` on atoms, which keep their mass; the paper and the peer
+    code ran so): m* = m/2 like a free pair, so against the prescribed (physically
+    infinitely heavy) layer the rebound is less damped than the input restitution
+    (0.5 -> 0.616). 'infinite': m* = m, the layer acts as a body of infinite mass and a
+    head-on rebound off it has the input restitution. See docs/layer_contact.md.
+    """
 
     enabled: bool = True
     height: float = 0.02
+    layer_mass: Literal["particle", "infinite"] = "particle"
 
 
 @_section

@@ -36,6 +36,8 @@ class Scene:
       max_overlap: overlap guard as a fraction of d; a run stops above it.
       dtype: 'float32' or 'float64'.
       fluid: :class:`FluidScene` of an immersed scene, None when dry.
+      layer_mass: m* of sphere-layer contacts, 'particle' (m/2, LIGGGHTS) or
+        'infinite' (m); see ``scene.wall.layer_mass``.
     """
 
     n_particles: int
@@ -53,6 +55,7 @@ class Scene:
     max_overlap: float
     dtype: str
     fluid: "FluidScene | None" = None
+    layer_mass: str = "particle"
 
     @property
     def diameter(self) -> float:

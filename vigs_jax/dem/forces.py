@@ -29,6 +29,18 @@ def _law_options(scene) -> dict:
                 tangential_damping=scene.tangential_damping)
 
 
+def layer_pair_mass(scene, m, to_layer, ones):
+    """(K,) m* [kg] of the pair slots: m/2 for two free spheres of mass m [kg]; for a pair
+    with a layer sphere (``to_layer``) m/2 too when ``scene.layer_mass`` is 'particle'
+    (LIGGGHTS: ``fix move`` atoms keep their mass) or m when 'infinite' (the prescribed
+    layer is not moved by the contact, so the free sphere's true reduced mass is m).
+    m* enters only the normal and tangential dashpots (gamma ~ sqrt(S m*)); the springs
+    and the CDT / EPSD2 rolling torques do not depend on it (docs/layer_contact.md)."""
+    if scene.layer_mass == "infinite":
+        return jnp.where(to_layer, m, 0.5 * m) * ones
+    return 0.5 * m * ones
+
+
 class PairOut(NamedTuple):
     """Pair forces on the free spheres and the per-slot results of the list."""
 
@@ -77,8 +89,9 @@ def pair_forces(dem, state: State, params) -> PairOut:
     a_r = jnp.sqrt(jnp.where(on, r2[sl], 1.0))
     a_delta = jnp.where(on, delta[sl], -1.0)
     ones = jnp.ones_like(a_delta)
+    m_eff = layer_pair_mass(sc, m, aj >= n, ones)
     out = contact_forces(a_delta, dr[sl] / a_r[:, None], allvel[ai], allvel[aj], allomega[ai], allomega[aj],
-                         rad * ones, rad * ones, 0.5 * rad * ones, 0.5 * m * ones, False,
+                         rad * ones, rad * ones, 0.5 * rad * ones, m_eff, False,
                          shear[sl], None if roll is None else roll[sl], _material(params), params.dt,
                          **_law_options(sc))
     seg = jnp.where(on, ai, ntot)
