@@ -25,8 +25,12 @@ def main():
     ap.add_argument("--grids", type=int, nargs="+", default=[3, 5, 8], help="cells per diameter")
     ap.add_argument("--iterations", type=int, default=2, help="fluid.ib_iterations")
     ap.add_argument("--parts", action="store_true", help="time the parts at the finest grid")
+    ap.add_argument("--over", action="append", default=None, metavar="JSON",
+                    help="config overrides of one variant (repeat: timed side by side, e.g. "
+                         "'{\"fluid\": {\"ib_forcing\": \"consistent\"}}')")
     ap.add_argument("--json", default=None)
     args = ap.parse_args()
+    variants = [json.loads(o) for o in (args.over or ["{}"])]
 
     import vigs_jax  # noqa: F401  (XLA flags)
     import jax
@@ -39,8 +43,9 @@ def main():
     from vigs_jax.packing import initial_state
 
     rows = []
-    for cpd in args.grids:
-        cfg = config.load("paper_vigs", {"fluid": {"cells_per_diameter": cpd, "ib_iterations": args.iterations}})
+    for cpd, over in [(c, o) for c in args.grids for o in variants]:
+        cfg = config.load("paper_vigs", config.deep_update(
+            {"fluid": {"cells_per_diameter": cpd, "ib_iterations": args.iterations}}, over))
         dem = build(cfg.scene)
         params = jax.tree_util.tree_map(jnp.asarray, cfg.params)
         if args.packing:
@@ -60,7 +65,7 @@ def main():
         t_cond = best_time(coupled, state)  # a cond in every DEM step
         cells = dem.grid.size
         dt_f = float(cfg.params.dt) * n_c
-        row = {"cells_per_diameter": cpd, "grid": list(dem.grid.shape), "cells": cells,
+        row = {"cells_per_diameter": cpd, "over": over, "grid": list(dem.grid.shape), "cells": cells,
                "fluid_step_ms": 1e3 * t_fluid, "dem_15_steps_ms": 1e3 * t_dem, "coupled_step_ms": 1e3 * t_coupled,
                "coupled_step_cond_per_step_ms": 1e3 * t_cond,
                "cell_updates_per_s": cells / t_fluid, "wall_s_per_sim_s": t_coupled / dt_f}

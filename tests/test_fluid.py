@@ -328,3 +328,33 @@ def test_settling_sphere_terminal_velocity_ten_cate_e3():
     assert 0.0 < out["error"] < 0.08, info
     v = -out["v"]
     assert np.all(np.diff(v[: len(v) // 3]) > 0)  # accelerates monotonically from rest
+
+
+@pytest.fixture(scope="module")
+def dense_array_k():
+    """K(stress) of Zick & Homsy's simple cubic array at phi = 0.343, d/dx = 7.8 (9^3
+    cells), one IB pass, at steady state (12 momentum relaxation times), for each
+    blend and viscous number nu dt_f / dx^2."""
+    tau = 1.0 / (6.0 * math.pi * (3.0 * 0.343 / (4.0 * math.pi)) ** (1.0 / 3.0) * 15.4)
+    out = {}
+    for forcing, vns in (("cfdem", (0.15, 0.01)), ("consistent", (0.15, 0.01, 1e-3))):
+        for vn in vns:
+            r = cases.periodic_array(0.343, 9, visc_number=vn, time_visc=12.0 * tau, iterations=1, forcing=forcing)
+            out[forcing, vn] = r["K_stress"] / r["K_reference"]
+    return out
+
+
+def test_consistent_ib_drag_does_not_depend_on_the_time_step(dense_array_k):
+    """The consistent blend (fluid.ib_forcing: consistent): K within 5 % of Zick & Homsy's
+    15.4 at nu dt_f / dx^2 = 0.15, 0.01 and 1e-3, and within 5 % of itself across them
+    (docs/ib_time_consistency.md: -4.2 / -0.2 / 0.0 %)."""
+    ks = [dense_array_k["consistent", vn] for vn in (0.15, 0.01, 1e-3)]
+    assert all(abs(k - 1.0) < 0.05 for k in ks), ks
+    assert max(ks) - min(ks) < 0.05, ks
+
+
+def test_cfdem_blend_drifts_with_the_time_step(dense_array_k):
+    """The probe is sensitive: cfdemSolverIB's once-per-step blend makes every touched
+    cell rigid as dt_f -> 0 (measured: K -38 % at 0.15, +46 % at 0.01, +155 % at 1e-3)."""
+    k = {vn: dense_array_k["cfdem", vn] for vn in (0.15, 0.01)}
+    assert k[0.15] < 0.7 and k[0.01] > 1.3, k

@@ -216,3 +216,28 @@ def test_non_finite_fluid_sets_the_guard_bit(immersed):
     assert not int(step(res.state).dem.error) & ERR_FLUID_NONFINITE
     assert int(step(bad_u).dem.error) & ERR_FLUID_NONFINITE
     assert int(step(inf_u).dem.error) & ERR_FLUID_NONFINITE
+
+
+def test_fluid_substeps_equal_short_fluid_steps_with_the_spheres_held(immersed):
+    """fluid.substeps = 3: one coupling's fluid advance = three ib_fluid_step calls of
+    dt_f / 3 at the same sphere motion (geometry built once), the held force their
+    mean; the consistent blend is the forcing of both."""
+    from vigs_jax.fluid.ib_step import ib_fluid_step
+
+    cfg0, _, res = immersed
+    cfg = config.from_dict(config.deep_update(TINY, {"fluid": {"substeps": 3, "ib_forcing": "consistent"}}))
+    model = build(cfg.scene)
+    params = jax.tree_util.tree_map(jnp.asarray, cfg.params)
+    got = jax.jit(lambda s: model.fluid_step(s, params))(res.state)
+    x, v, w = model.all_motion(res.state.dem, params)
+    h, forces = res.state.fluid, []
+    dt3 = float(cfg.params.dt) * 15 / 3
+    for _ in range(3):
+        h = ib_fluid_step(model.grid, h, x, v, w, cfg.scene.radius, params.fluid_density, params.viscosity, dt3,
+                          n_force=cfg.scene.n_particles, forcing="consistent", sigma_ref=0.035)
+        forces.append(h.force)
+    scale = float(jnp.abs(h.u[1]).max())
+    np.testing.assert_allclose(np.asarray(got.fluid.u[1]), np.asarray(h.u[1]), rtol=0, atol=1e-10 * scale)
+    want_f = np.mean(np.stack([np.asarray(f) for f in forces]), axis=0)
+    np.testing.assert_allclose(np.asarray(got.fluid.force), want_f, rtol=0, atol=1e-10 * np.abs(want_f).max())
+    assert cfg0.scene.fluid.substeps == 1

@@ -13,6 +13,11 @@ over 0.1-0.3 s), each point against the small-step reference of its grid:
     step, explicit viscous term) removed, the coupling lag (force held over 15 DEM
     steps, spheres seen by the fluid every 15) kept;
   * ``c15_ib2``: two correction + projection passes (the projection's leak);
+  * ``c15_adv3``: the advective update sub-cycled 3 times per fluid step (the
+    advection limit alone: the TVD cap at CFL 0.5 is active in the jets);
+  * ``cons_*``: the time-consistent IB blend (``fluid.ib_forcing: consistent``)
+    at 15 and 5 DEM steps per fluid step, with and without advection sub-cycles,
+    against its own small-step limit ``cons_c5_dt5e-6``;
   * noise floors: ``c15`` and ``c5`` from a packing perturbed by 1e-8 m.
 
 Each row: E_TK mean over the window, its ratio to the reference, the sum |dP| of
@@ -39,8 +44,23 @@ POINTS = {
     "c5_dt5e-6": {"fluid": {"coupling_interval": 5}, "time": {"dt": 5e-6}},
     "c15_sub3": {"fluid": {"substeps": 3}},
     "c15_ib2": {"fluid": {"ib_iterations": 2}},
+    "c15_adv3": {"fluid": {"advection_substeps": 3}},
+    # the time-consistent blend (fluid/ib.py correct_velocity_consistent)
+    "cons_c15": {"fluid": {"ib_forcing": "consistent"}},
+    "cons_c15_adv3": {"fluid": {"ib_forcing": "consistent", "advection_substeps": 3}},
+    "consb_c15": {"fluid": {"ib_forcing": "consistent_body"}},
+    "consb_c5": {"fluid": {"ib_forcing": "consistent_body", "coupling_interval": 5}},
+    "full2_c15": {"fluid": {"ib_forcing": "cfdem_full", "ib_iterations": 2}},
+    "full3_c15": {"fluid": {"ib_forcing": "cfdem_full", "ib_iterations": 3}},
+    "cons3_c15": {"fluid": {"ib_forcing": "consistent", "ib_iterations": 3}},
+    "cons3_c5": {"fluid": {"ib_forcing": "consistent", "ib_iterations": 3, "coupling_interval": 5}},
+    "cons2_c15": {"fluid": {"ib_forcing": "consistent", "ib_iterations": 2}},
+    "cons_sub3_c15": {"fluid": {"ib_forcing": "consistent", "substeps": 3}},
+    "cons_c5": {"fluid": {"ib_forcing": "consistent", "coupling_interval": 5}},
+    "cons_c5_dt5e-6": {"fluid": {"ib_forcing": "consistent", "coupling_interval": 5}, "time": {"dt": 5e-6}},
 }
-NOISE = ("c15", "c5")
+CONSISTENT_REF = "cons_c5_dt5e-6"
+NOISE = ("c15", "c5", "cons_c15", "cons_c5")
 
 
 def _cfl(path):
@@ -53,37 +73,75 @@ def _cfl(path):
     return float(np.max(c)), float(np.mean(c > 0.5))
 
 
-def family(outdir, cpd, rows, only=None):
+def family(outdir, cpd, rows, only=None, scene="demo_vigs", noise=None):
     from vigs_jax import config
 
-    pack = _packing("demo_vigs", os.path.join(outdir, "demo_vigs_pack.npz"))
-    pack_b = _packing("demo_vigs", os.path.join(outdir, "demo_vigs_pack_perturbed.npz"), perturb=1e-8)
+    pack = _packing(scene, os.path.join(outdir, f"{scene}_pack.npz"))
+    pack_b = _packing(scene, os.path.join(outdir, f"{scene}_pack_perturbed.npz"), perturb=1e-8)
     common = {"time": {"duration": 0.3}, "fluid": {"field_rate": 0.0, "cells_per_diameter": cpd}}
+    tag = f"d{cpd}" if scene == "demo_vigs" else f"{scene}_d{cpd}"
     recs = {}
     for name, over in POINTS.items():
-        if only and name not in only and name not in ("c5",):
+        if only and name not in only:
             continue
         try:
-            recs[name] = _run(name, "demo_vigs", config.deep_update(common, over),
-                              os.path.join(outdir, f"f_d{cpd}_{name}.h5"), pack)
+            recs[name] = _run(name, scene, config.deep_update(common, over),
+                              os.path.join(outdir, f"f_{tag}_{name}.h5"), pack)
         except RuntimeError as e:
             rows.append({"grid": f"d/{cpd}", "point": name, "stopped": str(e).strip().splitlines()[-1]})
             print(json.dumps(rows[-1]), flush=True)
-    for name in NOISE:
-        if only and name not in only:
-            continue
-        recs[name + "_noise"] = _run(name + "_noise", "demo_vigs", config.deep_update(common, POINTS[name]),
-                                     os.path.join(outdir, f"f_d{cpd}_{name}_noise.h5"), pack_b)
-    ref_name = "c5_dt5e-6" if "c5_dt5e-6" in recs else "c5"
+    for name in NOISE if noise is None else noise:
+        recs[name + "_noise"] = _run(name + "_noise", scene, config.deep_update(common, POINTS[name]),
+                                     os.path.join(outdir, f"f_{tag}_{name}_noise.h5"), pack_b)
+    ref_name = "c5_dt5e-6" if "c5_dt5e-6" in recs else ("c5" if "c5" in recs else next(iter(recs)))
     for name, r in recs.items():
-        against = name[:-6] if name.endswith("_noise") else ref_name
+        against = name[:-6] if name.endswith("_noise") else (
+            CONSISTENT_REF if name.startswith("cons") and CONSISTENT_REF in recs else ref_name)
         err = _errors(r["path"], recs[against]["path"], 0.1, 0.3)
         cmax, cfrac = _cfl(r["path"])
         row = {"grid": f"d/{cpd}", "point": name, "against": against, "wall_s": r["vibrating_wall_s"],
                "cfl_max": cmax, "cfl_above_cap": cfrac, **err}
         row["etk_ratio"] = err["etk_mean_J"] / _errors(recs[against]["path"], recs[against]["path"], 0.1, 0.3)["etk_mean_J"]
+        row["scene"] = scene
         rows.append(row)
         print(json.dumps(row), flush=True)
+
+
+WHAT = {
+    "c15": "Table I: 15 DEM steps per fluid step, cfdemSolverIB blend, 1 pass",
+    "c5": "dt_f = 5e-5 s", "c5_dt5e-6": "dt_f = 2.5e-5 s (DEM dt 5e-6 s)",
+    "c15_sub3": "fluid in 3 sub-steps per interval (fluid time error removed, coupling lag kept)",
+    "c15_ib2": "2 correction + projection passes (blend applied twice)",
+    "c15_adv3": "advection sub-cycled 3x (advective cap 0.5 -> 1.5)",
+    "full2_c15": "2nd pass re-imposes full cells only (projection leak, blend once)",
+    "full3_c15": "as full2, 3 passes",
+    "consb_c15": "time-consistent blend, rate from the body speed |v_p|",
+    "consb_c5": "as consb_c15, dt_f = 5e-5 s",
+    "cons_c15": "time-consistent blend (slip rate), 1 pass",
+    "cons_c15_adv3": "cons_c15 + advection sub-cycled 3x",
+    "cons_c5": "cons_c15 at dt_f = 5e-5 s", "cons_c5_dt5e-6": "cons_c15 at dt_f = 2.5e-5 s",
+    "cons2_c15": "consistent blend, 2 passes (rate shared)",
+    "cons_sub3_c15": "consistent blend, fluid in 3 sub-steps per 15-step interval",
+    "cons3_c15": "consistent blend, 3 passes (rate shared)", "cons3_c5": "cons3_c15 at dt_f = 5e-5 s",
+}
+
+
+def write_doc(rows, path) -> None:
+    """The factor table (markdown) from the rows of :func:`family`."""
+    out = ["| scene | grid | point | what changes | E_TK mean [J] | / reference | against | "
+           "sum dP E_K | sum dP F | CFL max | steps above cap | wall s |", "|" + "---|" * 12]
+    for r in rows:
+        if "stopped" in r:
+            out.append(f"| {r.get('scene', 'demo_vigs')} | {r['grid']} | {r['point']} | "
+                       f"{WHAT.get(r['point'], '')} | stopped: {r['stopped']} |" + " |" * 7)
+            continue
+        name = r["point"].replace("_noise", "")
+        what = WHAT.get(name, "") + (" — from the perturbed packing (noise floor)" if r["point"].endswith("_noise") else "")
+        out.append(f"| {r.get('scene', 'demo_vigs')} | {r['grid']} | {r['point']} | {what} | {r['etk_mean_J']:.4f} | "
+                   f"{r['etk_ratio']:.2f} | {r['against']} | {r['dP_ek']:.2f} | {r['dP_force']:.2f} | "
+                   f"{r['cfl_max']:.2f} | {100 * r['cfl_above_cap']:.0f} % | {r['wall_s']:.0f} |")
+    with open(path, "w") as f:
+        f.write("\n".join(out) + "\n")
 
 
 def main(argv=None) -> int:
@@ -91,9 +149,15 @@ def main(argv=None) -> int:
     ap.add_argument("--outdir", default="/work/runs/factors")
     ap.add_argument("--grids", type=int, nargs="+", default=[4, 6])
     ap.add_argument("--only", nargs="*", default=None)
+    ap.add_argument("--noise", nargs="*", default=None, help="points rerun from the perturbed packing")
+    ap.add_argument("--scene", default="demo_vigs", help="a bundled immersed config (paper_vigs: d/8)")
     ap.add_argument("--json", default="docs/coupling_factors.json")
     ap.add_argument("--point", nargs=4, help=argparse.SUPPRESS)
+    ap.add_argument("--doc", nargs="+", default=None, metavar="JSON", help="write the table from result files")
     args = ap.parse_args(argv)
+    if args.doc:
+        write_doc([r for p in args.doc for r in json.load(open(p))], "docs/coupling_factors.md.table")
+        return 0
     if args.point:
         from speed_accuracy import _point
         _point(*args.point)
@@ -101,7 +165,7 @@ def main(argv=None) -> int:
     os.makedirs(args.outdir, exist_ok=True)
     rows = []
     for cpd in args.grids:
-        family(args.outdir, cpd, rows, args.only)
+        family(args.outdir, cpd, rows, args.only, args.scene, args.noise)
     with open(args.json, "w") as f:
         json.dump(rows, f, indent=1)
     return 0

@@ -31,11 +31,17 @@ def main(argv=None) -> int:
     ap.add_argument("--visc", type=float, nargs="+", default=[1e-4, 1e-3, 0.01, 0.0375, 0.15])
     ap.add_argument("--passes", type=int, nargs="+", default=[1])
     ap.add_argument("--forcing", nargs="+", default=["cfdem"])
-    ap.add_argument("--sigma-ref", type=float, nargs="+", default=[0.04])
+    ap.add_argument("--sigma-ref", type=float, nargs="+", default=[0.035])
     ap.add_argument("--d-cells", type=float, default=8.0)
     ap.add_argument("--tau", type=float, default=12.0, help="run length in relaxation times")
     ap.add_argument("--json", default=None)
+    ap.add_argument("--doc", nargs="+", default=None, metavar="JSON",
+                    help="write docs/ib_time_consistency.md from these result files and stop")
     args = ap.parse_args(argv)
+    if args.doc:
+        rows = [r for p in args.doc for r in json.load(open(p))]
+        write_doc(rows, "docs/ib_time_consistency.md")
+        return 0
     import jax
 
     jax.config.update("jax_enable_x64", True)
@@ -51,7 +57,7 @@ def main(argv=None) -> int:
                 for vn in args.visc:
                     t = time.perf_counter()
                     r = periodic_array(phi=phi, cells=cells, visc_number=vn, time_visc=args.tau * tau,
-                                       iterations=passes, forcing=forcing, sigma_ref=sref or 0.04)
+                                       iterations=passes, forcing=forcing, sigma_ref=sref or 0.035)
                     r.update(forcing=forcing, sigma_ref=sref, passes=passes, visc_number=vn, wall_s=time.perf_counter() - t,
                              err_stress=r["K_stress"] / r["K_reference"] - 1.0,
                              err_balance=r["K_balance"] / r["K_reference"] - 1.0)
@@ -61,6 +67,25 @@ def main(argv=None) -> int:
         with open(args.json, "w") as f:
             json.dump(rows, f, indent=1)
     return 0
+
+
+def write_doc(rows, path) -> None:
+    """The K(nu dt_f / dx^2) table, one row per (phi, d/dx, blend, passes)."""
+    keyf = lambda r: (r["phi"], round(r["d_over_dx"]), r["forcing"], r.get("sigma_ref") or 0, r["passes"])  # noqa: E731
+    visc = sorted({r["visc_number"] for r in rows})
+    groups = {}
+    for r in rows:
+        groups.setdefault(keyf(r), {})[r["visc_number"]] = r
+    head = "| phi | d/dx | blend | sigma_ref | passes | " + " | ".join(f"{v:g}" for v in visc) + " |"
+    lines = ["| K(stress) error at nu dt_f / dx^2 = ... |", "", head, "|" + "---|" * (5 + len(visc))]
+    for k in sorted(groups):
+        g = groups[k]
+        cells = [(f"{100 * g[v]['err_stress']:+.1f} % ({100 * g[v]['err_balance']:+.1f})" if v in g else "")
+                 for v in visc]
+        lines.append(f"| {k[0]} | {next(iter(g.values()))['d_over_dx']:.2f} | {k[2]} | {k[3] or ''} | {k[4]} | "
+                     + " | ".join(cells) + " |")
+    with open(path + ".table", "w") as f:
+        f.write("\n".join(lines[2:]) + "\n")
 
 
 if __name__ == "__main__":

@@ -145,6 +145,10 @@ def check_insertion(cfg) -> None:
              "initial.packing)")
 
 
+# the immersed-boundary blends (fluid/ib_step.py); the last two are diagnostics
+FORCINGS = ("cfdem", "consistent", "cfdem_full", "consistent_body")
+
+
 def validate_fluid(s: Sections) -> None:
     """Fluid limits: grid fits the container, explicit viscous and advective stability."""
     fl, c = s.fluid, s.scene.container
@@ -153,6 +157,11 @@ def validate_fluid(s: Sections) -> None:
     _require(fl.cells_per_diameter >= 2, "fluid.cells_per_diameter", fl.cells_per_diameter, ">= 2")
     _require(fl.coupling_interval >= 1, "fluid.coupling_interval", fl.coupling_interval, ">= 1")
     _require(1 <= fl.ib_iterations <= 8, "fluid.ib_iterations", fl.ib_iterations, "in [1, 8]")
+    _require(fl.ib_forcing in FORCINGS, "fluid.ib_forcing", fl.ib_forcing,
+             "one of " + ", ".join(repr(f) for f in FORCINGS) + " (docs/ib_time_consistency.md)")
+    _require(0.001 <= fl.ib_sigma_ref <= 1.0, "fluid.ib_sigma_ref", fl.ib_sigma_ref,
+             "in [0.001, 1] (calibrated: 0.035, docs/ib_time_consistency.md)")
+    _require(1 <= fl.advection_substeps <= 16, "fluid.advection_substeps", fl.advection_substeps, "in [1, 16]")
     _require(1 <= fl.substeps <= fl.coupling_interval, "fluid.substeps", fl.substeps,
              f"in [1, fluid.coupling_interval = {fl.coupling_interval}]")
     _require(0 < fl.max_cfl <= 5.0, "fluid.max_cfl", fl.max_cfl,

@@ -171,4 +171,6 @@ def _fluid_scene(s: Sections) -> FluidScene | None:
     ny = int(round(c.height / dx))
     return FluidScene(shape=(nxz, ny, nxz), dx=dx, origin=(-0.5 * nxz * dx, 0.0, -0.5 * nxz * dx),
                       coupling_interval=fl.coupling_interval, ddt_voidfraction=fl.ddt_voidfraction,
-                      ib_iterations=fl.ib_iterations, max_cfl=fl.max_cfl, substeps=fl.substeps)
+                      ib_iterations=fl.ib_iterations, max_cfl=fl.max_cfl, substeps=fl.substeps,
+                      ib_forcing=fl.ib_forcing, ib_sigma_ref=fl.ib_sigma_ref,
+                      advection_substeps=fl.advection_substeps)

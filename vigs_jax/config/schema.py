@@ -145,7 +145,12 @@ class Fluid:
     (CFDEM useDDTvoidfraction, opt-in there too; see coupling.py); ib_iterations:
     correction + projection passes (1 = cfdemSolverIB); substeps: fluid steps of
     dt_f / substeps per coupling interval, the spheres held at the interval's end
-    and their force the mean over the substeps (1 = cfdemSolverIB); max_cfl: the run stops when
+    and their force the mean over the substeps (1 = cfdemSolverIB); ib_forcing:
+    "cfdem" (cfdemSolverIB's blend, once per step: inconsistent in time) or
+    "consistent" (the same blend as a relaxation in physical time, calibrated by
+    ib_sigma_ref; fluid/ib.py correct_velocity_consistent); advection_substeps:
+    the advective update sub-cycled n times per fluid step (fluid/navier_stokes.py
+    predictor); max_cfl: the run stops when
     max|u| dt_f / dx exceeds it; field_rate: fluid-field snapshots per second [Hz]
     (0 = none).
     """
@@ -158,6 +163,9 @@ class Fluid:
     ddt_voidfraction: bool = False
     ib_iterations: int = 1
     substeps: int = 1
+    ib_forcing: str = "cfdem"
+    ib_sigma_ref: float = 0.035
+    advection_substeps: int = 1
     max_cfl: float = 1.0
     field_rate: float = 0.0
 

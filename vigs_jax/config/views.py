@@ -73,6 +73,8 @@ class FluidScene:
       ddt_voidfraction: include d(alpha)/dt in the second projection (CFDEM).
       ib_iterations: velocity-correction + projection passes per fluid step.
       substeps: fluid steps per coupling interval.
+      ib_forcing, ib_sigma_ref: the immersed-boundary blend (fluid/ib_step.py).
+      advection_substeps: sub-cycles of the advective update per fluid step.
       max_cfl: CFL guard.
     """
 
@@ -84,6 +86,9 @@ class FluidScene:
     ib_iterations: int
     max_cfl: float
     substeps: int = 1
+    ib_forcing: str = "cfdem"
+    ib_sigma_ref: float = 0.035
+    advection_substeps: int = 1
 
 
 class Params(NamedTuple):

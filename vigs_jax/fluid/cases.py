@@ -79,7 +79,7 @@ def poiseuille(radius_cells: int = 60, visc_number: float = 0.16, time_visc: flo
 
 
 def periodic_array(phi: float = 0.064, cells: int = 16, visc_number: float = 0.16, time_visc: float = 0.6,
-                   iterations: int = 3, dtype=jnp.float64, forcing: str = "cfdem", sigma_ref: float = 0.04):
+                   iterations: int = 3, dtype=jnp.float64, forcing: str = "cfdem", sigma_ref: float = 0.035):
     """Stokes flow through a simple cubic array (one fixed sphere in a periodic cube).
 
     Box L = ``cells`` dx, sphere radius from phi; body force G along x, Re << 1.
@@ -118,7 +118,8 @@ def periodic_array(phi: float = 0.064, cells: int = 16, visc_number: float = 0.1
 
 
 def settling_sphere(case: str = "E4", d_cells: float = 8.0, t_end: float = 1.2, cfl: float = 0.3,
-                    substeps: int = 10, iterations: int = 3, dtype=jnp.float64):
+                    substeps: int = 10, iterations: int = 3, dtype=jnp.float64, dt: float | None = None,
+                    forcing: str = "cfdem", sigma_ref: float = 0.035, advection_substeps: int = 1):
     """ten Cate et al. (2002): a sphere released from rest settles in a closed box.
 
     The sphere (d = 15 mm, 1120 kg/m^3) starts with its centre 120 mm above the
@@ -137,7 +138,7 @@ def settling_sphere(case: str = "E4", d_cells: float = 8.0, t_end: float = 1.2, 
     dx = 0.1 / nxz
     ny = int(round(0.16 / dx))
     grid = Grid((nxz, ny, nxz), dx, origin=(-0.05, 0.0, -0.05))
-    dt = min(cfl * dx / u_inf, dx**2 / (8.0 * nu))
+    dt = min(cfl * dx / u_inf, dx**2 / (8.0 * nu)) if dt is None else dt  # given: e.g. Table I's 1.5e-4 s
     r = d / 2
     m = rho_p * math.pi * d**3 / 6.0
     vp = math.pi * d**3 / 6.0
@@ -154,7 +155,8 @@ def settling_sphere(case: str = "E4", d_cells: float = 8.0, t_end: float = 1.2, 
             v = v + (dt / substeps) * f / m
             x = x + (dt / substeps) * v
         x = jnp.where(x[:, 1:2] > 0.6 * d, x, x.at[:, 1].set(0.6 * d))  # stop short of the bottom
-        hh = ib_fluid_step(grid, hh, x, v, z, r, rho_f, nu, dt, iterations=iterations)
+        hh = ib_fluid_step(grid, hh, x, v, z, r, rho_f, nu, dt, iterations=iterations, forcing=forcing,
+                           sigma_ref=sigma_ref, advection_substeps=advection_substeps)
         return (hh, x, v), (x[0, 1], v[0, 1])
 
     (_, _, _), (ys, vs) = jax.jit(lambda c: jax.lax.scan(body_fn, c, None, length=steps))((h, x0, z))

@@ -213,7 +213,8 @@ def correct_velocity(u, grid: Grid, coeffs):
     return tuple(out)
 
 
-def correct_velocity_consistent(u, grid: Grid, coeffs, visc_number, dt: float, sigma_ref: float, passes: int = 1):
+def correct_velocity_consistent(u, grid: Grid, coeffs, visc_number, dt: float, sigma_ref: float, passes: int = 1,
+                                rate: str = "slip"):
     """:func:`correct_velocity` with a blend that is consistent in time.
 
     cfdemSolverIB's blend U <- (1 - T) U + T v_p is applied once per fluid step
@@ -230,7 +231,8 @@ def correct_velocity_consistent(u, grid: Grid, coeffs, visc_number, dt: float, s
     same whatever dt_f, so the steady slip is a property of the geometry. Fully
     covered faces (T = 1) are rigid at every step as before.
     visc_number: nu dt_f / dx^2; dt [s]; sigma_ref: the calibration (fluid.ib_sigma_ref);
-    passes: the correction passes of the step (the rate is shared among them).
+    passes: the correction passes of the step (the rate is shared among them);
+    rate: "slip" or "body" (see the code).
     """
     out = []
     for c, (t, r) in enumerate(coeffs):
@@ -238,7 +240,10 @@ def correct_velocity_consistent(u, grid: Grid, coeffs, visc_number, dt: float, s
         full = t >= 1.0
         part = t > 0.0
         v_rig = r / jnp.where(part, t, 1.0)
-        sigma = (visc_number + jnp.abs(uc - v_rig) * (dt / grid.dx)) / (sigma_ref * passes)
+        # the advective rate: the face's slip (default) or the body's own speed
+        # (rate="body", a diagnostic of docs/coupling_factors.md: not Galilean invariant)
+        adv = jnp.abs(uc - v_rig) if rate == "slip" else jnp.abs(v_rig)
+        sigma = (visc_number + adv * (dt / grid.dx)) / (sigma_ref * passes)
         teff = jnp.where(full, 1.0, jnp.where(part, -jnp.expm1(sigma * jnp.log1p(-jnp.where(full, 0.0, t))), 0.0))
         new = uc + teff * (v_rig - uc)
         if grid.periodic[c]:

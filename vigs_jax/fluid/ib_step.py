@@ -24,7 +24,7 @@ takes sphere centres, velocities and angular velocities.
 from __future__ import annotations
 
 import math
-from typing import Any
+from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -67,9 +67,27 @@ def fluid_fraction(grid: Grid, cov, s_wall, s_p=None):
     return 1.0 - jnp.minimum(s_p + s_wall, 1.0)
 
 
+class Geometry(NamedTuple):
+    """What a fluid step needs of the spheres' positions and motion: the covered
+    cells (ib.Cover), the correction coefficients and the fluid fraction. Fluid
+    sub-steps with the spheres held share one (:func:`geometry`)."""
+
+    cov: Any
+    coeffs: Any
+    alpha: jnp.ndarray
+
+
+def geometry(grid: Grid, x, v, w, radius: float, s_wall) -> Geometry:
+    """:class:`Geometry` of spheres at ``x`` (P, 3) [m] moving with ``v`` [m/s], ``w`` [rad/s]."""
+    cov = ib.cover(grid, x, radius)
+    s_p, a, b = ib.rigid_moments(grid, cov, x, v, w)
+    return Geometry(cov=cov, coeffs=ib.correction_coefficients(grid, s_p, a, b, s_wall),
+                    alpha=fluid_fraction(grid, cov, s_wall, s_p))
+
+
 def ib_fluid_step(grid: Grid, h: Hydro, x, v, w, radius: float, rho, nu, dt, n_force=None, body=None,
                   ddt_voidfraction: bool = False, iterations: int = 1, forcing: str = "cfdem",
-                  sigma_ref: float = 0.04) -> Hydro:
+                  sigma_ref: float = 0.035, advection_substeps: int = 1, geom: Geometry | None = None) -> Hydro:
     """One fluid step with immersed spheres (steps 1-5 of the module docstring).
 
     Args:
@@ -81,7 +99,12 @@ def ib_fluid_step(grid: Grid, h: Hydro, x, v, w, radius: float, rho, nu, dt, n_f
       body: optional (3,) body acceleration of the liquid [m/s^2] (validation cases).
       forcing: "cfdem" (cfdemSolverIB's blend, once per pass) or "consistent"
         (:func:`~vigs_jax.fluid.ib.correct_velocity_consistent`, calibrated by
-        ``sigma_ref``).
+        ``sigma_ref``); two diagnostics of docs/coupling_factors.md:
+        "cfdem_full" (passes after the first re-impose the fully covered faces
+        only: the projection's leak without a second blend) and
+        "consistent_body" (the consistent blend's rate from the body's speed).
+      advection_substeps: see :func:`~vigs_jax.fluid.navier_stokes.predictor`.
+      geom: the spheres' :class:`Geometry` if already built (fluid sub-steps).
       iterations: correction + projection passes (multi-direct forcing, Luo et al.
         2007). One pass (cfdemSolverIB, the default) leaves the projection's leak
         through the spheres: at d/dx = 8 the force on a sphere of a simple cubic
@@ -93,22 +116,24 @@ def ib_fluid_step(grid: Grid, h: Hydro, x, v, w, radius: float, rho, nu, dt, n_f
       start of the step, see the module docstring).
     """
     solve = poisson_solver(grid, str(x.dtype))
-    cov = ib.cover(grid, x, radius)
-    s_p, a, b = ib.rigid_moments(grid, cov, x, v, w)
+    cov, coeffs, alpha = geometry(grid, x, v, w, radius, h.s_wall) if geom is None else geom
     n = x.shape[0] if n_force is None else n_force
     pu = padded_velocity(h.u, grid)  # shared by the force and the predictor
     f, t = ib.hydro_force(grid, jax.tree_util.tree_map(lambda q: q[:n], cov), h.u, h.p, rho, nu, pu)
-    u, p = navier_stokes.step(h.u, grid, solve, nu, dt, body, pu=pu)
-    coeffs = ib.correction_coefficients(grid, s_p, a, b, h.s_wall)
-    alpha = fluid_fraction(grid, cov, h.s_wall, s_p)
+    u, p = navier_stokes.step(h.u, grid, solve, nu, dt, body, pu=pu, advection_substeps=advection_substeps)
     source = (alpha - h.alpha) / dt if ddt_voidfraction else None
     u2, impulse = u, 0.0
-    for _ in range(iterations):
+    for k in range(iterations):
         # materialised: otherwise XLA fuses the correction into its consumers (the
         # divergence reads every face twice, the gradient update once more) and
         # recomputes it there; 164-169 against 177-189 ms per d/8 step, side by side
-        if forcing == "consistent":
-            u_c = ib.correct_velocity_consistent(u2, grid, coeffs, nu * dt / grid.dx**2, dt, sigma_ref, iterations)
+        if forcing.startswith("consistent"):
+            rate = "body" if forcing == "consistent_body" else "slip"
+            u_c = ib.correct_velocity_consistent(u2, grid, coeffs, nu * dt / grid.dx**2, dt, sigma_ref, iterations, rate)
+        elif forcing == "cfdem_full" and k > 0:
+            # later passes re-impose the fully covered faces only (the leak, not the blend)
+            u_c = ib.correct_velocity(u2, grid, tuple((jnp.where(t >= 1.0, t, 0.0), jnp.where(t >= 1.0, r, 0.0))
+                                                      for t, r in coeffs))
         else:
             u_c = ib.correct_velocity(u2, grid, coeffs)
         u_c = jax.lax.optimization_barrier(u_c)
@@ -131,4 +156,4 @@ def buoyancy(radius: float, rho_f, gravity, dtype):
     return (-rho_f * vol * gravity).astype(dtype)
 
 
-__all__ = ["Hydro", "buoyancy", "fluid_fraction", "ib_fluid_step", "max_cfl"]
+__all__ = ["Geometry", "Hydro", "buoyancy", "fluid_fraction", "geometry", "ib_fluid_step", "max_cfl"]

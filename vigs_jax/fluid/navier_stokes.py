@@ -95,7 +95,8 @@ def advection(u, grid: Grid, vmax=None, pu=None) -> tuple:
     return tuple(sum(_flux_divergence(pu, grid, c, d, vmax) for d in range(3)) for c in range(3))
 
 
-def predictor(u, grid: Grid, nu, dt, body=None, cfl_cap=CFL_CAP, inertia: bool = True, pu=None) -> tuple:
+def predictor(u, grid: Grid, nu, dt, body=None, cfl_cap=CFL_CAP, inertia: bool = True, pu=None,
+              advection_substeps: int = 1) -> tuple:
     """u* = u + dt (advection + nu lap(u) + body); wall faces kept at zero.
 
     Args:
@@ -112,9 +113,23 @@ def predictor(u, grid: Grid, nu, dt, body=None, cfl_cap=CFL_CAP, inertia: bool =
         at Prandtl ~ 3.5e4).
       pu: :func:`~vigs_jax.fluid.grid.padded_velocity` of ``u`` if already built
         (the coupling shares it with the force).
+      advection_substeps: the advective update sub-cycled in this many explicit
+        TVD steps of dt / n (the viscous and body terms once, from u): the cap
+        rises to n cfl_cap and the jets through the layer's holes (CFL 0.5-1.5
+        at Table I's step) are transported instead of clipped (issue 16).
     """
     pu = padded_velocity(u, grid) if pu is None else pu
-    if inertia:
+    n = advection_substeps
+    if inertia and n > 1:
+        # adv = (u_n - u) / dt after n sub-steps, so that u + dt adv is the sub-cycled field
+        h = dt / n
+        cap = None if cfl_cap is None else cfl_cap * grid.dx / h
+        w = u
+        for k in range(n):
+            a = advection(w, grid, cap, pu if k == 0 else None)
+            w = enforce_walls(tuple(w[c] + h * a[c] for c in range(3)), grid)
+        adv = tuple((w[c] - u[c]) / dt for c in range(3))
+    elif inertia:
         adv = advection(u, grid, None if cfl_cap is None else cfl_cap * grid.dx / dt, pu)
     else:
         adv = (0.0, 0.0, 0.0)
@@ -128,7 +143,7 @@ def predictor(u, grid: Grid, nu, dt, body=None, cfl_cap=CFL_CAP, inertia: bool =
     return enforce_walls(tuple(new), grid)
 
 
-def step(u, grid: Grid, solve, nu, dt, body=None, cfl_cap=CFL_CAP, pu=None):
+def step(u, grid: Grid, solve, nu, dt, body=None, cfl_cap=CFL_CAP, pu=None, advection_substeps: int = 1):
     """One projection step: returns (u_{n+1}, p) with p the kinematic pressure [m^2/s^2]."""
-    u_star = predictor(u, grid, nu, dt, body, cfl_cap, pu=pu)
+    u_star = predictor(u, grid, nu, dt, body, cfl_cap, pu=pu, advection_substeps=advection_substeps)
     return project(u_star, grid, solve, dt)

@@ -26,7 +26,7 @@ from ..dem.state import Capacities
 from ..errors import OVERFLOW, Error
 from ..fluid import ib
 from ..fluid.grid import Grid, divergence, max_abs, to_centers
-from ..fluid.ib_step import Hydro, buoyancy, fluid_fraction, ib_fluid_step
+from ..fluid.ib_step import Hydro, buoyancy, fluid_fraction, geometry, ib_fluid_step
 
 
 @dataclasses.dataclass
@@ -121,11 +121,16 @@ class CoupledModel:
         x, v, w = self.dem.all_motion(d, params)
         fl = self.scene.fluid
         m = fl.substeps
+        # the spheres are held over the sub-steps: their cells and coefficients once
+        geom = geometry(self.grid, x, v, w, self.scene.radius, state.fluid.s_wall) if m > 1 else None
 
         def sub(h):
             return ib_fluid_step(self.grid, h, x, v, w, self.scene.radius, params.fluid_density,
                                  params.viscosity, params.dt * self.n_couple / m, n_force=self.scene.n_particles,
-                                 ddt_voidfraction=fl.ddt_voidfraction, iterations=fl.ib_iterations)
+                                 geom=geom,
+                                 ddt_voidfraction=fl.ddt_voidfraction, iterations=fl.ib_iterations,
+                                 forcing=fl.ib_forcing, sigma_ref=fl.ib_sigma_ref,
+                                 advection_substeps=fl.advection_substeps)
 
         out = sub(state.fluid)
         if m > 1:
