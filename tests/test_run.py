@@ -91,7 +91,27 @@ def test_interrupted_run_leaves_a_valid_file(settled, tmp_path):
     assert done.t == pytest.approx(0.04)
 
 
+def _first_stop_step(model, state, params, n_steps: int) -> int:
+    """Reference: the 0-based index of the first DEM step after which a stop bit is set,
+    stepping ``model.step`` one by one in a scan of its own (not the runner's code)."""
+    import jax
+
+    from vigs_jax.errors import STOP
+
+    @jax.jit
+    def errors(s, p):
+        return jax.lax.scan(lambda x, _: (lambda y: (y, model.error(y)))(model.step(x, p)), s, None,
+                            length=n_steps)[1]
+    hit = np.flatnonzero((np.asarray(errors(state, params)).reshape(n_steps, -1) & int(STOP)).any(1))
+    assert hit.size, "the reference never trips"
+    return int(hit[0])
+
+
 def test_guard_stops_with_time_cause_and_setting(settled, tmp_path):
+    from vigs_jax import runner
+    from vigs_jax.models import build
+    from vigs_jax.packing import initial_state
+
     _, path, _ = settled
     c = config.from_dict(config.deep_update(TINY, {"initial": {"packing": str(path)},
                                                     "material": {"youngs_modulus": 2.0e3}}))
@@ -99,9 +119,13 @@ def test_guard_stops_with_time_cause_and_setting(settled, tmp_path):
         simulate(c, tmp_path / "soft.h5", progress=False)
     msg = str(e.value)
     assert "t = " in msg and "overlap" in msg and "youngs_modulus" in msg
-    # the time of the series interval that tripped, not the end of its chunk (4 snapshots = 0.01 s)
-    k = e.value.time / 2.5e-4
-    assert 0 < e.value.time < 0.01 and k == pytest.approx(round(k), abs=1e-6), msg
+    # the time of the DEM step that tripped (issue 17, item 6), not the end of its chunk
+    # (4 snapshots = 0.01 s) nor of its series interval (25 steps): against a reference
+    # that steps the model one by one from the same start
+    model, params = build(c.scene), runner.device_params(c.params)
+    k = _first_stop_step(model, initial_state(c, model, params, progress=False), params, 1000)
+    assert abs(e.value.time - (k + 1) * 1e-5) <= 1e-5 * (1 + 1e-9), (msg, k)
+    assert f"t = {(k + 1) * 1e-5:.6f} s" in msg and 0 < e.value.time < 0.01
     with io.open_run(tmp_path / "soft.h5", min_snapshots=1):     # still a valid file
         pass
 

@@ -114,6 +114,20 @@ def test_failing_case_is_marked_and_others_finish(packing, tmp_path):
     res = run_sweep(sw, tmp_path / "f.h5", progress=False)
     assert res["status"][0] == "done"
     assert res["status"][1].startswith("failed: simulation stopped at t = ") and "overlap" in res["status"][1]
+    # the member's time is its tripping DEM step's (issue 17, item 6): against the model
+    # stepped one by one from the member's start (the sweep's state: the shared packing
+    # evaluated with its own material), within one step (batched and single round-off)
+    from test_run import _first_stop_step
+    from vigs_jax.sweep import _evaluate_batch
+
+    cfg = sw.configs[1]
+    dem = build(cfg.scene)
+    p = jax.tree_util.tree_map(jnp.asarray, cfg.params)
+    s0 = _evaluate_batch(dem)(dem.stack([dem.init_state(io.load_packing(cfg.run.packing), p)]),
+                              jax.tree_util.tree_map(lambda x: x[None], p))
+    k = _first_stop_step(dem, jax.tree_util.tree_map(lambda x: x[0], s0), p, 4000)
+    t = float(res["status"][1].split("t = ")[1].split(" s")[0])
+    assert abs(t - (k + 1) * 1e-5) <= 1.0001e-5 and abs(t / 5e-4 - round(t / 5e-4)) > 1e-6, (t, k)
     with open_sweep(tmp_path / "f.h5") as f:
         pos = f[POS][()]
     assert not np.isnan(pos[:, 0]).any() and np.isnan(pos[-1, 1]).all()

@@ -92,10 +92,10 @@ def wall_heat_flux(T, grid, th, solid, kappa_rho_cp: float = 1.0) -> dict:
 def run(cfg: NatConvConfig, out=None, progress: bool = True) -> dict:
     """Integrate to the steady state; returns the summary (and writes ``out`` if given).
 
-    The HDF5 file holds /history (time, residuals, heat flux, max speed) appended per
-    check and flushed, and /fields (temperature, velocity at cell centres, pressure)
-    rewritten at every check, so an interrupted run leaves a valid file of its last
-    check. Returns {"steady", "time_s", "steps", "residual_T", "residual_u", ...}.
+    The HDF5 file holds /observables (time, residuals, heat flux, max speed) appended
+    per check and /fields (temperature, velocity at cell centres, pressure) replaced at
+    every check, each check one unit (outputs/natconv_file.py), so an interrupted run,
+    a full disk or a write error leaves a valid file of its last complete check. Returns {"steady", "time_s", "steps", "residual_T", "residual_u", ...}.
     """
     import jax
 
@@ -171,11 +171,8 @@ def run(cfg: NatConvConfig, out=None, progress: bool = True) -> dict:
             hist.append(row)
             info["steps"] += k
             info["umax"] = row[5]
-            if writer is not None:
-                from .outputs.signals import critical
-
-                with critical():  # a signal waits until the check row is written (outputs/signals.py)
-                    writer.check(row, ch.state, grid)
+            if writer is not None:  # one unit: space first, signals held, rollback (outputs/live.py)
+                writer.check(row, ch.state, grid)
             bar.update(row[0], note=f"{row[0] / nums['thermal_time_s']:.3f} H^2/kappa, r_T {row[1]:.2e}, "
                                     f"r_u {row[2]:.2e}, |u|max {row[5]:.3e} m/s, Q_bottom {row[3]:.4g} K m")
 
@@ -191,10 +188,15 @@ def run(cfg: NatConvConfig, out=None, progress: bool = True) -> dict:
             return True
         return False
 
+    failed = True
     try:
         flow, _, _ = runner.drive(chunk, flow, 0.0, lambda t: t >= s.max_time, [_Record()], stop_when=finished)
+        failed = False
     except KeyboardInterrupt:
         info["status"] = "interrupted"
+        raise
+    except BaseException as e:
+        info["status"] = f"stopped ({type(e).__name__})"
         raise
     finally:
         status, t, umax = info["status"], (hist[-1][0] if hist else 0.0), info["umax"]
@@ -206,7 +208,7 @@ def run(cfg: NatConvConfig, out=None, progress: bool = True) -> dict:
                    "heat_top": hist[-1][4] if hist else float("nan"),
                    "u_max": umax, "grid_shape": list(grid.shape), "dx": grid.dx}
         if writer is not None:
-            writer.close(summary)
+            writer.finish(summary, failed)
     summary["flow"] = flow
     summary["grid"] = grid
     summary["solid"] = solid

@@ -15,8 +15,8 @@ from typing import Callable
 import numpy as np
 
 from . import runner
+from .outputs.live import guarded_write  # noqa: F401  (re-exported: the one write unit of every writer)
 from .outputs.run_file import remove_run_file
-from .outputs.signals import critical
 from .progress import progress_bar
 from .errors import SimulationError  # noqa: F401  (re-exported: vigs_jax.run.SimulationError)
 from .runner import Observer, RunResult, advance, chunk_body, chunk_fn  # noqa: F401  (re-exported)
@@ -75,31 +75,6 @@ def _nbytes(*trees) -> int:
     import jax
 
     return sum(int(getattr(x, "nbytes", 0)) for t in trees for x in jax.tree_util.tree_leaves(t))
-
-
-def guarded_write(writer, write: Callable[[], None], nbytes: int) -> None:
-    """One chunk's writes as a unit: space reserved first (twice ``nbytes`` and 64 KiB
-    for HDF5's chunks and metadata), signals held until it is done, and on any failure
-    part-way the file rolled back to its last complete chunk and checkpoint, then one
-    :class:`~vigs_jax.errors.OutputError` naming the file and that time."""
-    from .errors import OutputError
-
-    try:
-        writer.reserve(2 * nbytes + 2**16)
-    except OutputError as e:
-        t = writer.checkpoint_time
-        raise OutputError(f"{e}; " + (f"the file holds every chunk up to t = {t:.6f} s" if t is not None
-                                      else "nothing was written")) from None
-    with critical():  # a signal waits until the chunk and its checkpoint are written (or rolled back)
-        try:
-            write()
-        except (KeyboardInterrupt, OutputError):
-            raise
-        except Exception as e:
-            t = writer.rollback()
-            kept = f"it holds every chunk up to t = {t:.6f} s" if t is not None else "it may not open"
-            raise OutputError(f"{writer.path}: writing a chunk failed ({type(e).__name__}: "
-                              f"{str(e).splitlines()[0][:160] if str(e) else 'no message'}); {kept}") from e
 
 
 def simulate(cfg, out_path=None, state=None, t0: float = 0.0, dem=None, writer=None, progress: bool = True,
@@ -207,7 +182,6 @@ def _write(writer, times, snaps, s_times, series):
     if series is not None:
         flat = {k: np.asarray(v).reshape((-1,) + np.asarray(v).shape[2:]) for k, v in series.items()}
         writer.append_series(s_times, flat)
-    writer.flush()
 
 
 def restart(path, duration: float | None = None, progress: bool = True) -> RunResult:
@@ -223,7 +197,8 @@ def restart(path, duration: float | None = None, progress: bool = True) -> RunRe
     check_span(end, t0, cfg.steps_per_series() * cfg.series_per_snapshot() * cfg.time.dt,
                "--duration (restart target)" if duration is not None else "time.duration (stored; pass --duration)")
     writer = io.RunWriter(path, cfg, model, mode="a")
-    io.truncate_after(writer, t0)  # rows written after the checkpoint (a crash between append and checkpoint)
+    with writer.window():  # rows written after the checkpoint (a crash between append and checkpoint)
+        io.truncate_after(writer, t0)
     try:
         res = simulate(cfg, state=state, t0=t0, dem=model, writer=writer, progress=progress, duration=end)
     except BaseException:

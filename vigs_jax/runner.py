@@ -36,7 +36,7 @@ from .errors import OVERFLOW, STOP, SimulationError, throw_if_stopped
 # ---- compiled chunks ----------------------------------------------------------------
 
 #: key of the error word recorded at the end of every series interval of a chunk; the
-#: stepper reads it to place a guard in time (one series interval) and drops it
+#: stepper reads it to find the series interval of a guard (then the step: locate_fn) and drops it
 ERROR_SERIES = "error_word"
 
 
@@ -73,6 +73,50 @@ def _chunk(model, steps_per_series, series_per_snap, n_snap, batched, state, par
 def chunk_fn(model, steps_per_series: int, series_per_snap: int, n_snap: int, batched: bool = False):
     """Compiled ``(state, params) -> (state, (snaps, series))`` over ``n_snap`` snapshots."""
     return functools.partial(_chunk, model, steps_per_series, series_per_snap, n_snap, batched)
+
+
+def locate_body(model, batched: bool = False):
+    """The un-jitted guard locator (for wrapping in ``shard_map``, see sweep.py).
+
+    Returns ``run(state, params, want, n_max) -> first``: from a chunk's start state, one
+    DEM step at a time (``model.advance(state, params, 1)``: the same operations as the
+    chunk's, the coupling included), up to ``n_max`` steps or until every member in
+    ``want`` ((B,) bool; () for a single scene) has a stop bit; ``first`` ((B,) or ()
+    int32) is the 0-based index of the step after which each member's first stop bit
+    was set, -1 if none. Only a stopped chunk runs it, so the chunk itself is unchanged.
+    """
+    vm = jax.vmap if batched else (lambda f: f)
+    adv = model.advance_batched if batched else model.advance
+
+    def run(state, params, want, n_max):
+        def cond(c):
+            i, _, first = c
+            return (i < n_max) & jnp.any(want & (first < 0))
+
+        def body(c):
+            i, s, first = c
+            s = adv(s, params, 1)
+            bad = (vm(model.error)(s) & int(STOP)) != 0
+            return i + 1, s, jnp.where((first < 0) & bad, i, first)
+
+        first0 = jnp.full(jnp.shape(want), -1, jnp.int32)
+        return jax.lax.while_loop(cond, body, (jnp.int32(0), state, first0))[2]
+
+    return run
+
+
+@functools.partial(jax.jit, static_argnums=(0, 1))
+def _locate(model, batched, state, params, want, n_max):
+    return locate_body(model, batched)(state, params, want, n_max)
+
+
+def locate_fn(model, batched: bool = False):
+    """Compiled guard locator: ``(state, params, want (B,) bool, n_max) -> (B,) host int64``
+    first stop steps (see :func:`locate_body`)."""
+    def run(state, params, want, n_max):
+        w = jnp.asarray(np.asarray(want, bool) if batched else bool(np.asarray(want).reshape(-1)[0]))
+        return np.asarray(_locate(model, batched, state, params, w, jnp.int32(n_max)), np.int64).reshape(-1)
+    return run
 
 
 # ---- replay -------------------------------------------------------------------------------
@@ -130,7 +174,7 @@ class Chunk(NamedTuple):
     record: Any         # whatever the chunk function returns for observers (snaps, series, ...)
     stop: np.ndarray    # (B,) guard bits of members that tripped in this chunk
     replays: int
-    stop_t: np.ndarray | None = None  # (B,) [s] end of the series interval in which each tripped
+    stop_t: np.ndarray | None = None  # (B,) [s] time of the DEM step after which each one tripped
 
 
 def trip_time(chunk: Chunk) -> float:
@@ -193,7 +237,8 @@ def drive(step: Callable[[Any, float], Chunk], state, t0: float, until: Callable
 def snapshot_stepper(model, params, *, steps_per_series: int, series_per_snap: int, snap_dt: float,
                      n_snap: Callable[[float], int], batched: bool = False, fit: bool = True,
                      max_replays: int = 6, fn=None, codes: Callable = member_codes, reallocate=None,
-                     failed: np.ndarray | None = None, restore=None, gather_series: Callable = np.asarray):
+                     failed: np.ndarray | None = None, restore=None, gather_series: Callable = np.asarray,
+                     locate: Callable | None = None):
     """A ``step`` for :func:`drive` over snapshot chunks of ``model``.
 
     ``n_snap(t)``: snapshots in the chunk starting at ``t``. ``fn``/``codes``/
@@ -201,10 +246,16 @@ def snapshot_stepper(model, params, *, steps_per_series: int, series_per_snap: i
     this process). ``failed`` (B,) is updated in place with members that trip a
     guard; ``restore(new, old, mask)`` puts those back (policy "mask").
     ``gather_series``: a series array -> host array with every member (a sweep all-gathers).
-    Chunk.record = (snaps, series, n); a stopped chunk carries ``stop_t``, the end of the
-    series interval in which each member's guard bit first appeared.
+    Chunk.record = (snaps, series, n); a stopped chunk carries ``stop_t``, the time of the
+    DEM step after which each member's guard bit appeared: the series interval is read
+    from the chunk's error words, the step found by ``locate`` (default :func:`locate_fn`;
+    a sweep passes its sharded one) replaying that stretch from the chunk's start. If the
+    replay does not trip inside that interval (it should: the same operations from the
+    same state), the interval's end is reported instead.
     """
     realloc = reallocate or (model.reallocate_batch if batched else model.reallocate)
+    locate = locate or locate_fn(model, batched)
+    steps_per_chunk_snap = steps_per_series * series_per_snap
 
     def step(state, t):
         n = n_snap(t)
@@ -220,7 +271,12 @@ def snapshot_stepper(model, params, *, steps_per_series: int, series_per_snap: i
         stop_t = None
         if stop.any():
             hit = (np.asarray(gather_series(words), np.int64).reshape(n * series_per_snap, -1) & int(STOP)) != 0
-            stop_t = t + (np.where(hit.any(0), hit.argmax(0), n * series_per_snap - 1) + 1) * snap_dt / series_per_snap
+            j = np.where(hit.any(0), hit.argmax(0), n * series_per_snap - 1)   # series interval of the trip
+            want = stop != 0
+            first = locate(start, params, want, int((j[want].max() + 1) * steps_per_series))
+            inside = want & (first >= j * steps_per_series) & (first < (j + 1) * steps_per_series)
+            steps = np.where(inside, first + 1, (j + 1) * steps_per_series)
+            stop_t = t + steps * (snap_dt / steps_per_chunk_snap)
         if fit and not batched and not stop.any():
             new = model.fit(new, params)
         return Chunk(new, t + n * snap_dt, (snaps, series, n), stop, r, stop_t)

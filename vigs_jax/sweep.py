@@ -34,8 +34,10 @@ batch to the same larger capacity and replays the chunk (no case is lost). A
 case that trips a stop guard (non-finite, overlap, escape, fluid CFL) is marked
 failed with the time and cause; the others go on, and its rows stay NaN.
 
-Output: ``OUT.h5`` (datasets with a case axis, filled as chunks complete; the
-file is valid after any error or Ctrl-C) and ``OUT.csv``, one row per case with
+Output: ``OUT.h5`` (datasets with a case axis, filled as chunks complete; each
+chunk a unit with its space reserved and rolled back on a failure, so the file is
+valid after any error, a full disk or Ctrl-C; one writer per file; readable while
+it is written: outputs/live.py) and ``OUT.csv``, one row per case with
 E_TK, the bed's centre-of-mass height and the meridional roll rate.
 """
 from __future__ import annotations
@@ -83,6 +85,24 @@ def sharded_chunk_fn(dem, steps_per_series: int, series_per_snap: int, n_snap: i
     by ``jax.jit`` (model, sizes and mesh are static; models hash by their scene).
     """
     return functools.partial(_sharded_chunk, dem, steps_per_series, series_per_snap, n_snap, mesh)
+
+
+@functools.partial(jax.jit, static_argnums=(0, 1))
+def _sharded_locate(model, mesh, state, params, want, n_max):
+    from jax.sharding import PartitionSpec as P
+
+    from .runner import locate_body
+
+    f = jax.shard_map(locate_body(model, batched=True), mesh=mesh, in_specs=(P("case"), P("case"), P("case"), P()),
+                      out_specs=P("case"), check_vma=False)
+    return f(state, params, want, n_max)
+
+
+def _locate(model, mesh, state, params, want, n_max) -> np.ndarray:
+    """The runner's guard locator over a case-sharded batch: (B,) first stop steps, all processes."""
+    lo, n_l = _local_slice(want.shape[0], mesh)
+    w = _globalize(np.asarray(want, bool)[lo:lo + n_l], mesh)
+    return _allgather(_local(_sharded_locate(model, mesh, state, params, w, jnp.int32(n_max)))).astype(np.int64)
 
 
 def _local(arr, axis: int = 0) -> np.ndarray:
@@ -160,6 +180,7 @@ def run_sweep(sweep: Sweep, out_path, progress: bool = True, mesh=None) -> Sweep
     writer = SweepWriter(out_path, sweep, model, n_total, spp) if jax.process_index() == 0 else None
     acc = _Accumulator(sweep, model)
     status = ["pending"] * sweep.n_cases
+    ok = False
     try:
         for b0 in range(0, sweep.n_cases, B):
             idx = np.minimum(np.arange(b0, b0 + B), sweep.n_cases - 1)     # padded with the last case
@@ -174,6 +195,7 @@ def run_sweep(sweep: Sweep, out_path, progress: bool = True, mesh=None) -> Sweep
             for c in idx[real]:
                 status[c] = "running"
             if writer:
+                writer.begin_batch(idx[real])
                 writer.set_status(status)
             step = batch_stepper(model, params, sps, spp, snap_dt,
                                  lambda t: min(k, n_total - int(round(t / snap_dt))), mesh, failed)
@@ -186,19 +208,20 @@ def run_sweep(sweep: Sweep, out_path, progress: bool = True, mesh=None) -> Sweep
                 if real[j] and not failed[j]:
                     status[c] = "done"
             if writer:
-                writer.set_status(status)
                 writer.write_summary(acc.summary(), status)
-    except BaseException:
+        ok = True
+    except BaseException as e:
+        from .errors import OutputError
+
         for c, s in enumerate(status):
             if s == "running":
-                status[c] = "interrupted"
-        if writer:
-            writer.set_status(status)
-            writer.write_summary(acc.summary(), status)
+                status[c] = "interrupted" + (" (output error)" if isinstance(e, OutputError) else "")
+        if writer:  # statuses written if possible; a file without a chunk is removed (no stub)
+            writer.abort(status, acc.summary())
         raise
     finally:
         if writer:
-            writer.close()
+            writer.close(quiet=not ok)
     out = SweepResult(acc.summary())
     out["status"], out["path"] = status, str(out_path)
     return out
@@ -215,7 +238,8 @@ def batch_stepper(model, params, sps: int, spp: int, snap_dt: float, n_snap, mes
         fit=False, max_replays=7, fn=lambda n: sharded_chunk_fn(model, sps, spp, n, mesh),
         codes=lambda e: _allgather(_local(e)), reallocate=lambda s, p, w: _reallocate(model, s, p, w, mesh),
         failed=failed, restore=lambda new, old, m: _restore(model, new, old, m, mesh),
-        gather_series=lambda v: _allgather_series(_local(v, 2), 2))
+        gather_series=lambda v: _allgather_series(_local(v, 2), 2),
+        locate=lambda s, p, want, n: _locate(model, mesh, s, p, want, n))
 
 
 class _BatchObserver(Observer):
@@ -242,7 +266,7 @@ class _BatchObserver(Observer):
                      t0 + self.series_dt * np.arange(1, n * spp + 1),
                      {key: v.reshape((-1,) + v.shape[2:])[:, keep] for key, v in series_g.items()})
         if self.writer:
-            self.writer.write_chunk(self.done, self.idx[keep], keep, snaps_g, series_g)
+            self.writer.write_chunk(self.done, self.idx[keep], keep, snaps_g, series_g, chunk.t)
         self.done += n
 
 

@@ -83,8 +83,10 @@ def analyze_run(path, t_from: float | None = None, field_cycles: int = 40, voron
     import jax
     import jax.numpy as jnp
 
+    from ..outputs.live import read_live
+
     tic = time.perf_counter()
-    r = _read(path)
+    r = read_live(lambda: _read(path), path)  # a running file: a read that meets a chunk's write is retried
     cfg = r["config"]
     sc = cfg.scene_section
     d = sc.particles.diameter

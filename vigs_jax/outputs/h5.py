@@ -7,11 +7,6 @@ import os
 import numpy as np
 
 
-def h5py_file(path, mode):
-    import h5py
-    return h5py.File(str(path), mode)
-
-
 def appendable(group, name, shape_tail, dtype, unit, chunk_t=16):
     """An empty dataset (0, *shape_tail), resizable along axis 0, with a ``unit`` attr."""
     tail = tuple(shape_tail)

@@ -11,9 +11,9 @@ file by itself (measured: the lock was gone once h5py had opened the file).
 
 HDF5's own file locking (``flock``) is switched off for the writer (``locking=False``)
 so that readers (``vigs info``, ``summary``, ``analyze``, plain h5py) can open a
-running file. A reader sees the file as of the writer's last flush (once per chunk);
-a read that meets a flush half-way can fail and should be retried (this is not SWMR,
-see docs/reliability.md).
+running file; how they get a consistent view is :mod:`.live` (a generation counter
+in the file's userblock, ``read_live``; docs/reliability.md). The lock belongs to
+the writer's own descriptor, not to HDF5's, so it holds whatever HDF5 does with the file.
 """
 from __future__ import annotations
 
@@ -99,26 +99,4 @@ def is_live(path) -> bool:
     return False
 
 
-def read_live(fn, path, tries: int = 8, wait_s: float = 0.25):
-    """``fn()`` (which opens and reads ``path``), retried while a live writer holds the file
-    and the read fails (a non-SWMR reader can meet a flush half-way: its view is then
-    inconsistent). Raises ValueError naming the file after ``tries`` failures; errors on a
-    file that no one is writing are raised at once."""
-    import time
-
-    for k in range(tries):
-        try:
-            return fn()
-        except (OSError, RuntimeError, KeyError, ValueError) as e:
-            transient = not isinstance(e, ValueError) or "not a readable HDF5 file" in str(e)
-            if not transient or not is_live(path):  # a real answer (too few snapshots ...) at once
-                raise
-            if k == tries - 1:
-                pid = holder_pid(path)
-                raise ValueError(f"{path}: changed while it was read ({tries} tries): it is being written by "
-                                 f"{'process ' + str(pid) if pid else 'another process'}; try again "
-                                 f"({type(e).__name__}: {str(e).splitlines()[0][:100] if str(e) else ''})") from None
-            time.sleep(wait_s)
-
-
-__all__ = ["FileBusy", "acquire", "check_free", "holder_pid", "is_live", "read_live"]
+__all__ = ["FileBusy", "acquire", "check_free", "holder_pid", "is_live"]

@@ -1,17 +1,16 @@
 """The run file writer (layout: :mod:`vigs_jax.outputs`), its checkpoint and truncation.
 
-Every time-dependent element is appended chunk by chunk and the file is flushed
-once per chunk, so after an exception or Ctrl-C it holds every complete chunk.
+Every time-dependent element is appended chunk by chunk, each chunk one unit of
+:mod:`.live` (space reserved, signals held, rollback; flushed once, at the unit's
+end: a flush part-way could let HDF5 cut the reservation), so after an exception, a
+full disk or Ctrl-C the file holds every complete chunk.
 """
 from __future__ import annotations
 
-import errno
-import os
-
-import h5py
 import numpy as np
 
-from . import h5, lock
+from . import h5
+from .live import LiveFile, remove_files
 from .checkpoint import load_state, save_state
 from .schema import FIELDS, FORMAT, OBSERVABLES, PARTICLES, VERSION, by_key
 from .xdmf import append_xdmf, write_xdmf
@@ -19,8 +18,10 @@ from .xdmf import append_xdmf, write_xdmf
 P, O, M = "particles/spheres", "observables", "vigs_jax"
 # The datasets holding each clock (H5MD step/time, hard-linked into every element).
 SNAP_CLOCK, SERIES_CLOCK, FIELD_CLOCK = f"{P}/position", f"{O}/kinetic_energy", "fields/velocity"
-class RunWriter:
-    """Append-only writer of one run file.
+
+
+class RunWriter(LiveFile):
+    """Append-only writer of one run file (the write discipline of :mod:`.live`).
 
     Args:
       path: file to create (mode "w") or to append to (mode "a", a restart).
@@ -31,33 +32,12 @@ class RunWriter:
     """
 
     def __init__(self, path, cfg, dem, mode="w"):
-        self.path = str(path)
         self.dt = cfg.time.dt  # nominal step: H5MD ``step`` = round(t / dt)
         if mode == "w":
-            existed = os.path.exists(self.path)
-            self._fd = lock.acquire(self.path)  # before HDF5 truncates: a live file is never destroyed
-            try:
-                self.f = h5py.File(self.path, "w", locking=False)  # readers may open it (outputs/lock.py)
-                self._create(cfg, dem)
-                self.f[M].attrs["writer_pid"] = os.getpid()   # named by a refused second writer
-                self.f.flush()
-            except BaseException:
-                if getattr(self, "f", None) is not None and self.f.id.valid:
-                    self.f.close()
-                self._release()
-                if not existed:  # no stub left behind
-                    remove_run_file(self.path)
-                raise
+            self._open(path, "w", lambda: self._create(cfg, dem))
         else:
-            h5.open_checked(self.path, FORMAT, VERSION, "vigs_jax run file").close()
-            self._fd = lock.acquire(self.path, create=False)
-            try:
-                self.f = h5py.File(self.path, mode, locking=False)
-                self.f[M].attrs["writer_pid"] = os.getpid()
-                self.f.flush()
-            except BaseException:
-                self._release()
-                raise
+            h5.open_checked(path, FORMAT, VERSION, "vigs_jax run file").close()
+            self._open(path, "a")
             self.particles = [q for q in PARTICLES if f"{P}/{q}" in self.f]
             self.series = [q for q in OBSERVABLES if q != "wall_displacement" and f"{O}/{q}" in self.f]
         self._xdmf_checked = False
@@ -136,7 +116,6 @@ class RunWriter:
         if "position" in g:
             del g["position"]
         g.create_dataset("position", data=np.asarray(pos)).attrs["unit"] = "m"
-        self.f.flush()
 
     def append_snapshots(self, times, wall_y, snaps: dict):
         """times (T,) [s], wall_y (T,) [m], snaps {key: (T, N, 3)} by internal key (pos, vel, ...)."""
@@ -159,12 +138,11 @@ class RunWriter:
         for name in FIELDS:
             a = np.asarray(fields[name])
             h5.append(self.f[f"fields/{name}/value"], np.swapaxes(a, 0, 2)[None])  # (x, y, z) -> (z, y, x)
-        self.f.flush()
         append_xdmf(self.path, self.f, check=not self._xdmf_checked)
         self._xdmf_checked = True
 
     def write_checkpoint(self, state, t):
-        """Replace /vigs_jax/checkpoint with the pytree ``state`` at t [s]; flushes the file.
+        """Replace /vigs_jax/checkpoint with the pytree ``state`` at t [s].
 
         Written beside the old one and moved in its place (a failure part-way leaves the
         old checkpoint or the new one, never none: see :meth:`rollback`)."""
@@ -175,38 +153,11 @@ class RunWriter:
         if "checkpoint" in m:
             del m["checkpoint"]
         m.move("checkpoint_new", "checkpoint")
-        self.f.flush()
 
-    def reserve(self, nbytes: int) -> None:
-        """Make sure the file can grow by ``nbytes`` before anything is written.
-
-        The space is allocated at the end of the file (``posix_fallocate``), so the
-        chunk's raw data and metadata land in blocks that already exist: a full disk
-        (ENOSPC) or a file-size limit (EFBIG, ``ulimit -f``) is met here, before the file
-        is touched, instead of in the middle of HDF5's metadata writes (which leaves a
-        file that no longer opens). What is left unused is trimmed at :meth:`close`.
-        Raises :class:`~vigs_jax.errors.OutputError`."""
-        from ..errors import OutputError
-
-        self.f.flush()
-        eoa = self.f.id.get_filesize()           # HDF5's end of allocation (<= the file's size)
-        size = os.path.getsize(self.path)
-        need = eoa + int(nbytes) - size          # a reservation left by the last chunk counts
-        if need <= 0:
-            return
-        try:  # through the lock's descriptor (an OFD lock survives other descriptors' closing anyway)
-            os.posix_fallocate(self._fd, size, need)
-        except OSError as e:
-            if e.errno not in _NO_ROOM:  # a filesystem without fallocate: no reservation, no stop
-                return
-            raise OutputError(f"{self.path}: cannot grow the file by {nbytes / 2**20:.2g} MiB for the next "
-                              f"chunk ({e.strerror or e}: a full disk or a file-size limit); "
-                              "stopped before writing it") from None
-
-    def rollback(self) -> float | None:
+    def rollback(self) -> str | None:
         """After a failure inside a chunk's writes: keep (or finish moving in) a complete
-        checkpoint and drop every row after its time. Returns that time (None if the
-        file cannot be repaired from here)."""
+        checkpoint and drop every row after its time. Returns what the file holds (None
+        if it cannot be repaired from here)."""
         try:
             m = self.f[M]
             if "checkpoint_new" in m:
@@ -219,78 +170,24 @@ class RunWriter:
             t = float(m["checkpoint"].attrs["time"])
             truncate_after(self, t)
             self.f.flush()
-            return t
+            return self.held()
         except Exception:
             return None
 
-    def flush(self):
-        self.f.flush()
+    def held(self) -> str | None:
+        t = self.checkpoint_time
+        return None if t is None else f"every chunk up to t = {t:.6f} s"
 
-    def _release(self):
-        fd, self._fd = getattr(self, "_fd", None), None
-        if fd is not None:
-            try:
-                os.close(fd)
-            except OSError:
-                pass
-
-    def close(self, quiet: bool = False):
-        """Flush, close and release the lock; a failure is an :class:`~vigs_jax.errors.OutputError`
-        (``quiet``: ignored, when another error is already on its way). A signal that arrives
-        meanwhile is raised once the file is closed (outputs/signals.py)."""
-        from .signals import critical
-
-        with critical():
-            self._close(quiet)
-
-    def _close(self, quiet: bool):
-        if not self.f.id.valid:
-            self._release()
-            return
-        try:
-            self.f.flush()
-        except Exception as e:
-            try:
-                self.f.close()
-            except Exception:
-                pass
-            self._release()
-            if not quiet:
-                from ..errors import OutputError
-                raise OutputError(f"{self.path}: closing the file failed ({str(e).splitlines()[0][:160]})") from None
-            return
-        self.f.close()
-        _trim(self.path)
-        self._release()
-
-
-def _trim(path) -> None:
-    """Drop the unused reservation (what :meth:`RunWriter.reserve` added) past the end of
-    allocation that the closed file's superblock records."""
-    try:
-        with h5py.File(path, "r", locking=False) as f:
-            eoa = f.id.get_filesize()
-        if os.path.getsize(path) > eoa > 0:
-            os.truncate(path, eoa)
-    except (OSError, ValueError):
-        pass
-
-
-_NO_ROOM = {errno.ENOSPC, errno.EFBIG, errno.EDQUOT, errno.EIO}
+    def _remove(self) -> None:
+        remove_run_file(self.path)
 
 
 def remove_run_file(path) -> None:
     """Delete a run file that holds nothing yet (and its XDMF), e.g. after a failure before
     its first snapshot: a stub left behind would block the next run ("exists")."""
-    import os
-
     from .xdmf import xdmf_path
 
-    for p in (str(path), xdmf_path(path)):
-        try:
-            os.remove(p)
-        except FileNotFoundError:
-            pass
+    remove_files(path, xdmf_path(path))
 
 
 def truncate_after(writer_or_file, t0: float) -> None:
