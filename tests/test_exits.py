@@ -2,7 +2,8 @@
 
 The CLI runs a tiny scene in a subprocess; the signal is sent once the first
 chunk after t = 0 is in the file (polled with plain h5py while the run is live,
-then read by ``vigs info``), and the file must then open with its checkpoint.
+then read by ``vigs info``; before Ctrl-C, also by ``summary``, ``analyze`` and plain
+h5py while it grows: issue 17, item 2), and the file must then open with its checkpoint.
 ~30 s each (one small compile).
 """
 import os
@@ -28,6 +29,28 @@ def _first_chunk_written(path) -> bool:
         return False
 
 
+def _poll_readers(out, tmp_path, p, rounds=4):
+    """`vigs info`, `summary`, plain h5py and (once) `vigs analyze` on the running file, while
+    it grows; the CLI readers retry a read that met a chunk's write (outputs/live.py)."""
+    import contextlib
+    import io as _io
+
+    from vigs_jax.cli import main
+
+    sizes = []
+    for k in range(rounds):
+        assert p.poll() is None
+        with contextlib.redirect_stdout(_io.StringIO()):
+            assert main(["info", str(out)]) == 0
+            assert main(["summary", str(out)]) == 0
+            if k == 0:
+                assert main(["analyze", str(out), "--out", str(tmp_path / "an"), "--field-cycles", "1",
+                             "--voronoi-cells", "3", "-q"]) == 0
+        with h5py.File(out, "r") as f:                   # plain h5py, default locking
+            sizes.append(f["particles/spheres/position/time"].shape[0])
+    assert (tmp_path / "an" / "summary.json").exists() and sizes[-1] > sizes[0], sizes
+
+
 @pytest.mark.parametrize("sig, code, word", [(signal.SIGINT, 130, "interrupted"),
                                              (signal.SIGTERM, 143, "SIGTERM")])
 def test_signal_exits_cleanly_and_leaves_a_valid_file(tmp_path, sig, code, word):
@@ -47,6 +70,8 @@ def test_signal_exits_cleanly_and_leaves_a_valid_file(tmp_path, sig, code, word)
             time.sleep(0.2)
         from vigs_jax.cli import main
         assert main(["info", str(out)]) == 0            # `vigs info` reads the running file
+        if sig == signal.SIGINT:                         # every reader polls it (issue 17, item 2)
+            _poll_readers(out, tmp_path, p)
         p.send_signal(sig)
         _, err = p.communicate(timeout=120)
     finally:

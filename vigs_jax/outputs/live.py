@@ -51,10 +51,11 @@ class LiveFile:
     f = None
     _fd = None
 
-    def _open(self, path, mode: str, create: Callable[[], None] | None = None) -> None:
-        """Lock ``path``, then open it with HDF5 (mode "w": created with a userblock, then
-        ``create()``; mode "a": reopened). Nothing is left behind by a failure (a new file is
-        removed); the lock is taken before HDF5 truncates, so a live file is never destroyed."""
+    def _open(self, path, mode: str, create: Callable[[], None] | None = None, nbytes: int = 0) -> None:
+        """Lock ``path``, then open it with HDF5 (mode "w": created with a userblock, its
+        space reserved (``nbytes`` + 64 KiB), then ``create()``; mode "a": reopened).
+        Nothing is left behind by a failure (a new file is removed); the lock is taken
+        before HDF5 truncates, so a live file is never destroyed."""
         import h5py
 
         self.path, self._depth, self._gen = str(path), 0, None
@@ -64,6 +65,7 @@ class LiveFile:
             if mode == "w":
                 self.f = h5py.File(self.path, "w", locking=False, userblock_size=USERBLOCK)
                 self._gen = 0
+                self._fallocate(0, int(nbytes) + 2**16, "create the file")
             else:
                 self.f = h5py.File(self.path, "a", locking=False)
                 g = _pread_gen(self._fd) if self.f.userblock_size >= 16 else None
@@ -73,12 +75,22 @@ class LiveFile:
                     create()
                 self.f["vigs_jax"].attrs["writer_pid"] = os.getpid()   # named by a refused second writer
                 self.f.flush()
-        except BaseException:
+        except BaseException as e:
             if self.f is not None and self.f.id.valid:
-                self.f.close()
+                try:
+                    self.f.close()
+                except Exception:
+                    pass
             self._release()
             if mode == "w" and not existed:   # no stub left behind
                 self._remove()
+            from ..errors import OutputError
+
+            if isinstance(e, OutputError):
+                raise OutputError(f"{e}; nothing was written") from None
+            if isinstance(e, (OSError, RuntimeError)):  # h5py raises either for a failed write
+                raise OutputError(f"{self.path}: {'creating' if mode == 'w' else 'opening'} the file failed "
+                                  f"({str(e).splitlines()[0][:160]}); nothing was written") from None
             raise
 
     # ---- the generation counter -------------------------------------------------------
@@ -112,20 +124,27 @@ class LiveFile:
         unused is trimmed at :meth:`close`. Raises :class:`~vigs_jax.errors.OutputError`."""
         from ..errors import OutputError
 
-        self.f.flush()
+        try:
+            self.f.flush()
+        except Exception as e:
+            raise OutputError(f"{self.path}: flushing the file failed ({str(e).splitlines()[0][:160]})") from None
         eoa = self.f.id.get_filesize()           # HDF5's end of allocation (<= the file's size)
         size = os.path.getsize(self.path)
         need = eoa + int(nbytes) - size
-        if need <= 0:
-            return
+        if need > 0:
+            self._fallocate(size, need, f"grow the file by {nbytes / 2**20:.2g} MiB for the next {self.unit}",
+                            "; stopped before writing it")
+
+    def _fallocate(self, offset: int, n: int, what: str, then: str = "") -> None:
+        from ..errors import OutputError
+
         try:
-            os.posix_fallocate(self._fd, size, need)
+            os.posix_fallocate(self._fd, offset, n)
         except OSError as e:
             if e.errno not in _NO_ROOM:  # a filesystem without fallocate: no reservation, no stop
                 return
-            raise OutputError(f"{self.path}: cannot grow the file by {nbytes / 2**20:.2g} MiB for the next "
-                              f"{self.unit} ({e.strerror or e}: a full disk or a file-size limit); "
-                              "stopped before writing it") from None
+            raise OutputError(f"{self.path}: cannot {what} ({e.strerror or e}: a full disk or a file-size "
+                              f"limit){then}") from None
 
     # ---- the end ----------------------------------------------------------------------
     def flush(self) -> None:

@@ -82,7 +82,7 @@ class NatconvWriter(LiveFile):
         self.f.move("fields_new", "fields")
 
     def held(self) -> str | None:
-        return None if not self.k else f"every convergence check up to t = {self.t:.6g} s ({self.k} checks)"
+        return None if not self.k else f"every convergence check up to t = {self.t:.6g} s ({self.k} check{'s' * (self.k != 1)})"
 
     def rollback(self) -> str | None:
         """Keep (or finish moving in) complete fields and the history rows up to them."""

@@ -34,7 +34,7 @@ class RunWriter(LiveFile):
     def __init__(self, path, cfg, dem, mode="w"):
         self.dt = cfg.time.dt  # nominal step: H5MD ``step`` = round(t / dt)
         if mode == "w":
-            self._open(path, "w", lambda: self._create(cfg, dem))
+            self._open(path, "w", lambda: self._create(cfg, dem), nbytes=2 * (len(cfg.to_yaml()) + _nbytes_static(dem)))
         else:
             h5.open_checked(path, FORMAT, VERSION, "vigs_jax run file").close()
             self._open(path, "a")
@@ -180,6 +180,10 @@ class RunWriter(LiveFile):
 
     def _remove(self) -> None:
         remove_run_file(self.path)
+
+
+def _nbytes_static(dem) -> int:
+    return int(np.asarray(dem.wall_sites).nbytes) if dem is not None else 0
 
 
 def remove_run_file(path) -> None:

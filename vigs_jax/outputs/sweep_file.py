@@ -53,7 +53,7 @@ class SweepWriter(LiveFile):
         self.n_snap, self.N, self.n = n_snap, dem.scene.n_particles, sweep.n_cases
         self.chunks, self.batch, self.batch_t, self._csv_written = 0, None, 0.0, False
         self._touched, self._created = [], []
-        self._open(path, "w", self._create)
+        self._open(path, "w", self._create, nbytes=2 * sum(len(c.to_yaml()) + STATUS_BYTES + 200 for c in sweep.configs))
 
     def _create(self):
         import h5py
@@ -145,8 +145,8 @@ class SweepWriter(LiveFile):
         if not self.chunks:
             return None
         lo, hi = self.batch
-        return (f"{'every earlier batch and ' if lo > 0 else ''}cases {lo}-{hi} up to t = {self.batch_t:.6f} s"
-                " (their status says where each stopped)")
+        now = f"cases {lo}-{hi} up to t = {self.batch_t:.6f} s" if self.batch_t > 0 else f"cases {lo}-{hi} not started"
+        return (f"every case before {lo} and " if lo > 0 else "") + now
 
     def rollback(self) -> str | None:
         """Drop what a failed chunk wrote: datasets it created are deleted, the rows it
