@@ -104,6 +104,10 @@ def test_cfl_guard_stops_with_time_cause_and_setting(immersed, tmp_path):
         simulate(c, out, progress=False)
     msg = str(e.value)
     assert "fluid CFL above fluid.max_cfl" in msg and "t = " in msg and "fluid.coupling_interval" in msg
+    # the step that tripped: a fluid step (every 15th DEM step), found by the runner's
+    # locator through the coupled model's own advance (issue 17, item 6)
+    k = e.value.time / (15 * 1e-5)
+    assert k >= 1 and k == pytest.approx(round(k), abs=1e-6), msg
     with io.open_run(out, min_snapshots=1, checkpoint=True) as run:  # still a valid file with the initial snapshot
         assert run.checkpoint_time == 0.0
 

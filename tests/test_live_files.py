@@ -246,6 +246,7 @@ w.close()
 """
 
 
+@pytest.mark.filterwarnings("ignore::RuntimeWarning")   # `summary` of synthetic rows: empty cycle windows
 def test_readers_poll_a_file_written_back_to_back(tmp_path):
     """A child writes run-file chunks back to back (synthetic rows, no compile) while this
     process polls it: `vigs info` and `summary` always see a consistent file (snapshot count

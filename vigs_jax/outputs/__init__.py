@@ -5,6 +5,8 @@ Layout of a run file, format version 2 (H5MD 1.1 for the trajectories; every
 field snapshots; ``step`` (int64) = round(t / dt) DEM steps; elements sharing a
 clock hard-link the same ``step``/``time`` datasets)::
 
+    (userblock)                         bytes 0-511, before HDF5's superblock: b"VIGS-GEN" and the
+                                        writer's uint64 generation counter (odd while it writes)
     /h5md                               attrs: version [1, 1]; author/name, creator/{name, version}
     /particles/spheres/box              attrs: dimension 3, boundary [none, none, none];
                                         edges (3,) m container bounding box, offset (3,) m
@@ -41,16 +43,16 @@ An immersed run adds::
                                         RunFile.fields returns (F, x, y, z[, 3]))
     RUN.xdmf                            next to the file, entries appended (outputs.xdmf)
 
-Every element is appended chunk by chunk and the file flushed once per chunk, so
-after an exception or Ctrl-C it holds every complete chunk. A chunk's writes are
-one unit (``run.guarded_write``): space reserved first (a full disk stops the run
-before the file is touched), the checkpoint written beside the old one
-(``/vigs_jax/checkpoint_new``) and moved in, a failure part-way rolled back to
-the checkpoint, signals held until the unit ends (:mod:`.signals`). One writer per
-file: an fcntl lock taken before HDF5 opens it, the holder's pid in the
-``writer_pid`` attribute of /vigs_jax; readers open without HDF5 locking, so a
-running file can be read (:mod:`.lock`, docs/reliability.md). Sweep and
-natural-convection files: :mod:`.sweep_file`, :mod:`.natconv_file`.
+Every element is appended chunk by chunk, each chunk one unit of :mod:`.live` (the
+base of the run, sweep and natural-convection writers): space reserved first (a full
+disk stops the run before the file is touched), the checkpoint written beside the old
+one (``/vigs_jax/checkpoint_new``) and moved in, a failure part-way rolled back to the
+last complete chunk, signals held until the unit ends (:mod:`.signals`). One writer per
+file: an fcntl lock taken before HDF5 opens it, the holder's pid in the ``writer_pid``
+attribute of /vigs_jax (:mod:`.lock`). Readers welcome: a generation counter in the
+file's 512-byte userblock is odd while a unit is written; ``live.read_live`` retries a
+read that met one (docs/reliability.md). Sweep and natural-convection files:
+:mod:`.sweep_file`, :mod:`.natconv_file`.
 """
 from .checkpoint import load_state, save_state
 from .reader import RunFile, open_run, read_fields
