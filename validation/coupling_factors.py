@@ -73,6 +73,19 @@ def _cfl(path):
     return float(np.max(c)), float(np.mean(c > 0.5))
 
 
+def collect(path, ref, name, grid, scene="demo_vigs", t1=0.3):
+    """The row of a finished (or, with ``t1``, partly finished) run file against ``ref``."""
+    from vigs_jax.outputs import open_run
+
+    err, e_ref = _errors(path, ref, 0.1, t1), _errors(ref, ref, 0.1, t1)["etk_mean_J"]
+    cmax, cfrac = _cfl(path)
+    with open_run(path) as f:
+        t_end = float(f.times[-1])
+    return {"grid": grid, "point": name, "against": os.path.basename(ref), "wall_s": float("nan"),
+            "cfl_max": cmax, "cfl_above_cap": cfrac, **err, "etk_ratio": err["etk_mean_J"] / e_ref,
+            "scene": scene, "window_end": t1, "t_end": t_end}
+
+
 def family(outdir, cpd, rows, only=None, scene="demo_vigs", noise=None):
     from vigs_jax import config
 
@@ -93,6 +106,8 @@ def family(outdir, cpd, rows, only=None, scene="demo_vigs", noise=None):
     for name in NOISE if noise is None else noise:
         recs[name + "_noise"] = _run(name + "_noise", scene, config.deep_update(common, POINTS[name]),
                                      os.path.join(outdir, f"f_{tag}_{name}_noise.h5"), pack_b)
+    if not recs:
+        return
     ref_name = "c5_dt5e-6" if "c5_dt5e-6" in recs else ("c5" if "c5" in recs else next(iter(recs)))
     for name, r in recs.items():
         against = name[:-6] if name.endswith("_noise") else (
@@ -130,7 +145,10 @@ def write_doc(rows, path) -> None:
     """The factor table (markdown) from the rows of :func:`family`."""
     out = ["| scene | grid | point | what changes | E_TK mean [J] | / reference | against | "
            "sum dP E_K | sum dP F | CFL max | steps above cap | wall s |", "|" + "---|" * 12]
-    for r in rows:
+    seen = {}
+    for r in rows:  # one row per (scene, grid, point): the last given
+        seen[(r.get("scene", "demo_vigs"), r["grid"], r["point"])] = r
+    for r in seen.values():
         if "stopped" in r:
             out.append(f"| {r.get('scene', 'demo_vigs')} | {r['grid']} | {r['point']} | "
                        f"{WHAT.get(r['point'], '')} | stopped: {r['stopped']} |" + " |" * 7)
