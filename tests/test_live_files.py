@@ -69,26 +69,22 @@ for size in SWEEP_SIZES:
     run(f"sweep{size}", ["sweep", f"{d}/sw.yaml", "-o", f"{d}/s{size}.h5", "-q"], size)
 import vigs_jax.outputs.h5 as h5
 import vigs_jax.outputs.sweep_file as sf
-real_put, real_append, n = sf._put, h5.append, [0]
+real_put, real_append = sf._put, h5.append
 
-def put(*a):                      # 8 datasets per chunk: the 3rd dataset of the 6th chunk fails
-    n[0] += 1
-    if n[0] == 8 * 5 + 3:
-        raise OSError(5, "Input/output error (injected)")
-    return real_put(*a)
-sf._put = put
+def failing(real, at):            # the at-th call raises an I/O error
+    n = [0]
+    def f(*a):
+        n[0] += 1
+        if n[0] == at:
+            raise OSError(5, "Input/output error (injected)")
+        return real(*a)
+    return f
+sf._put = failing(real_put, 8 * 5 + 3)     # 8 datasets per chunk: the 3rd dataset of the 6th chunk fails
 run("sweep-injected", ["sweep", f"{d}/sw.yaml", "-o", f"{d}/sx.h5", "-q"])
 sf._put = real_put
 for size in NATCONV_SIZES:
     run(f"natconv{size}", ["natconv", f"{d}/nc.yaml", "-o", f"{d}/n{size}.h5", "-q"], size)
-n[0] = 0
-
-def append(*a):                   # 7 appends per check: the 3rd of the 3rd check fails
-    n[0] += 1
-    if n[0] == 7 * 2 + 3:
-        raise OSError(5, "Input/output error (injected)")
-    return real_append(*a)
-h5.append = append
+h5.append = failing(real_append, 7 * 2 + 3)  # 7 appends per check: the 3rd of the 3rd check fails
 run("natconv-injected", ["natconv", f"{d}/nc.yaml", "-o", f"{d}/nx.h5", "-q"])
 h5.append = real_append
 resource.setrlimit(resource.RLIMIT_FSIZE, (1_000_000, hard))   # the real entry point: os._exit(4)
