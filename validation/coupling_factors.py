@@ -130,7 +130,7 @@ WHAT = {
     "c15_adv3": "advection sub-cycled 3x (advective cap 0.5 -> 1.5)",
     "full2_c15": "2nd pass re-imposes full cells only (projection leak, blend once)",
     "full3_c15": "as full2, 3 passes",
-    "consb_c15": "time-consistent blend, rate from the body speed |v_p|",
+    "consb_c15": "time-consistent blend, rate from the body's speed",
     "consb_c5": "as consb_c15, dt_f = 5e-5 s",
     "cons_c15": "time-consistent blend (slip rate), 1 pass",
     "cons_c15_adv3": "cons_c15 + advection sub-cycled 3x",
@@ -157,7 +157,9 @@ def write_doc(rows, path) -> None:
         what = WHAT.get(name, "") + (" — from the perturbed packing (noise floor)" if r["point"].endswith("_noise") else "")
         out.append(f"| {r.get('scene', 'demo_vigs')} | {r['grid']} | {r['point']} | {what} | {r['etk_mean_J']:.4f} | "
                    f"{r['etk_ratio']:.2f} | {r['against']} | {r['dP_ek']:.2f} | {r['dP_force']:.2f} | "
-                   f"{r['cfl_max']:.2f} | {100 * r['cfl_above_cap']:.0f} % | {r['wall_s']:.0f} |")
+                   f"{r['cfl_max']:.2f} | {100 * r['cfl_above_cap']:.0f} % | "
+                   + (f"{r['wall_s']:.0f}" if r["wall_s"] == r["wall_s"] else "—")
+                   + (f" (to t = {r['t_end']:g} s)" if r.get("t_end", 0.3) < 0.3 else "") + " |")
     with open(path, "w") as f:
         f.write("\n".join(out) + "\n")
 
