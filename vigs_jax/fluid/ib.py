@@ -195,22 +195,28 @@ def correction_coefficients(grid: Grid, s_cells, a_cells, b_cells, s_wall=None):
     return tuple(out)
 
 
+def _on_inner_faces(u, grid: Grid, fn) -> tuple:
+    """``fn(c, u_c)`` on the faces the correction covers, per component: all
+    faces along a periodic axis, faces 1..n-1 along a wall axis (wall faces stay zero,
+    so a sphere touching a wall does not move the wall face)."""
+    out = []
+    for c in range(3):
+        if grid.periodic[c]:
+            out.append(fn(c, u[c]))
+        else:
+            n = u[c].shape[c]
+            wall = jnp.zeros_like(jax.lax.slice_in_dim(u[c], 0, 1, axis=c))
+            out.append(jnp.concatenate([wall, fn(c, jax.lax.slice_in_dim(u[c], 1, n, axis=c))], axis=c))
+    return tuple(out)
+
+
 def correct_velocity(u, grid: Grid, coeffs):
     """Impose the rigid-body velocity inside the solids (step 5 of physics.md section 3).
 
     u: face field (3 arrays); coeffs: from :func:`correction_coefficients`.
     Wall faces stay zero (a sphere touching a wall must not move the wall face).
     """
-    out = []
-    for c, (t, r) in enumerate(coeffs):
-        if grid.periodic[c]:
-            out.append((1.0 - t) * u[c] + r)
-        else:
-            n = u[c].shape[c]
-            inner = (1.0 - t) * jax.lax.slice_in_dim(u[c], 1, n, axis=c) + r
-            wall = jnp.zeros_like(jax.lax.slice_in_dim(u[c], 0, 1, axis=c))
-            out.append(jnp.concatenate([wall, inner], axis=c))
-    return tuple(out)
+    return _on_inner_faces(u, grid, lambda c, uc: (1.0 - coeffs[c][0]) * uc + coeffs[c][1])
 
 
 def correct_velocity_consistent(u, grid: Grid, coeffs, visc_number, dt: float, sigma_ref: float, passes: int = 1,
@@ -221,8 +227,8 @@ def correct_velocity_consistent(u, grid: Grid, coeffs, visc_number, dt: float, s
     whatever the step: in a partial cell the slip it leaves at steady state is
     (1 - T) / T times the step's increment of U, so it vanishes as dt_f -> 0 (every
     touched cell becomes rigid, the sphere grows by up to a cell) and grows at large
-    dt_f (the sphere shrinks): Zick & Homsy's K drifts from -38 % to +49 % between
-    nu dt_f / dx^2 = 0.15 and 0.01 at d/8 (docs/ib_time_consistency.md). Here the
+    dt_f (the sphere shrinks): Zick & Homsy's K (phi = 0.343, d/8) is -38 % at
+    nu dt_f / dx^2 = 0.15, +46 % at 0.01 and +217 % at 1e-4 (docs/ib_time_consistency.md). Here the
     blend is a relaxation at a rate fixed in physical time:
     U <- U + T' (v_p - U), T' = 1 - (1 - T)^sigma, with
     sigma = (nu dt_f / dx^2 + |U_c - v_p,c| dt_f / dx) / (sigma_ref * passes),
@@ -234,24 +240,18 @@ def correct_velocity_consistent(u, grid: Grid, coeffs, visc_number, dt: float, s
     passes: the correction passes of the step (the rate is shared among them);
     rate: "slip" or "body" (see the code).
     """
-    out = []
-    for c, (t, r) in enumerate(coeffs):
-        uc = u[c] if grid.periodic[c] else jax.lax.slice_in_dim(u[c], 1, u[c].shape[c], axis=c)
-        full = t >= 1.0
-        part = t > 0.0
+    def blend(c, uc):
+        t, r = coeffs[c]
+        full, part = t >= 1.0, t > 0.0
         v_rig = r / jnp.where(part, t, 1.0)
         # the advective rate: the face's slip (default) or the body's own speed
         # (rate="body", a diagnostic of docs/coupling_factors.md: not Galilean invariant)
         adv = jnp.abs(uc - v_rig) if rate == "slip" else jnp.abs(v_rig)
         sigma = (visc_number + adv * (dt / grid.dx)) / (sigma_ref * passes)
         teff = jnp.where(full, 1.0, jnp.where(part, -jnp.expm1(sigma * jnp.log1p(-jnp.where(full, 0.0, t))), 0.0))
-        new = uc + teff * (v_rig - uc)
-        if grid.periodic[c]:
-            out.append(new)
-        else:
-            wall = jnp.zeros_like(jax.lax.slice_in_dim(u[c], 0, 1, axis=c))
-            out.append(jnp.concatenate([wall, new], axis=c))
-    return tuple(out)
+        return uc + teff * (v_rig - uc)
+
+    return _on_inner_faces(u, grid, blend)
 
 
 def _coord(grid: Grid, axis: int, staggered: int, dtype):

@@ -116,7 +116,8 @@ def predictor(u, grid: Grid, nu, dt, body=None, cfl_cap=CFL_CAP, inertia: bool =
       advection_substeps: the advective update sub-cycled in this many explicit
         TVD steps of dt / n (the viscous and body terms once, from u): the cap
         rises to n cfl_cap and the jets through the layer's holes (CFL 0.5-1.5
-        at Table I's step) are transported instead of clipped (issue 16).
+        at Table I's step) are transported instead of clipped. Measured on the
+        immersed demo bed: no effect on its energy (docs/coupling_factors.md).
     """
     pu = padded_velocity(u, grid) if pu is None else pu
     n = advection_substeps
