@@ -348,6 +348,10 @@ def test_consistent_ib_drag_does_not_depend_on_the_time_step(dense_array_k):
     """The consistent blend (fluid.ib_forcing: consistent): K within 5 % of Zick & Homsy's
     15.4 at nu dt_f / dx^2 = 0.15, 0.01 and 1e-3, and within 5 % of itself across them
     (docs/ib_time_consistency.md: -4.2 / -0.2 / 0.0 %)."""
+    from vigs_jax import config
+
+    # the config's default is the calibrated constant the blend uses
+    assert config.load("demo_vigs").scene.fluid.ib_sigma_ref == ib.SIGMA_REF
     ks = [dense_array_k["consistent", vn] for vn in (0.15, 0.01, 1e-3)]
     assert all(abs(k - 1.0) < 0.05 for k in ks), ks
     assert max(ks) - min(ks) < 0.05, ks

@@ -238,7 +238,7 @@ def test_fluid_substeps_equal_short_fluid_steps_with_the_spheres_held(immersed):
     dt3 = float(cfg.params.dt) * 15 / 3
     for _ in range(3):
         h = ib_fluid_step(model.grid, h, x, v, w, cfg.scene.radius, params.fluid_density, params.viscosity, dt3,
-                          n_force=cfg.scene.n_particles, forcing="consistent", sigma_ref=0.035)
+                          n_force=cfg.scene.n_particles, forcing="consistent")
         forces.append(h.force)
     scale = float(jnp.abs(h.u[1]).max())
     np.testing.assert_allclose(np.asarray(got.fluid.u[1]), np.asarray(h.u[1]), rtol=0, atol=1e-10 * scale)

@@ -77,12 +77,12 @@ def collect(path, ref, name, grid, scene="demo_vigs", t1=0.3):
     """The row of a finished (or, with ``t1``, partly finished) run file against ``ref``."""
     from vigs_jax.outputs import open_run
 
-    err, e_ref = _errors(path, ref, 0.1, t1), _errors(ref, ref, 0.1, t1)["etk_mean_J"]
+    err = _errors(path, ref, 0.1, t1)
     cmax, cfrac = _cfl(path)
     with open_run(path) as f:
         t_end = float(f.times[-1])
     return {"grid": grid, "point": name, "against": os.path.basename(ref), "wall_s": float("nan"),
-            "cfl_max": cmax, "cfl_above_cap": cfrac, **err, "etk_ratio": err["etk_mean_J"] / e_ref,
+            "cfl_max": cmax, "cfl_above_cap": cfrac, **err, "etk_ratio": err["etk_mean_J"] / err["etk_ref_J"],
             "scene": scene, "window_end": t1, "t_end": t_end}
 
 
@@ -116,7 +116,7 @@ def family(outdir, cpd, rows, only=None, scene="demo_vigs", noise=None):
         cmax, cfrac = _cfl(r["path"])
         row = {"grid": f"d/{cpd}", "point": name, "against": against, "wall_s": r["vibrating_wall_s"],
                "cfl_max": cmax, "cfl_above_cap": cfrac, **err}
-        row["etk_ratio"] = err["etk_mean_J"] / _errors(recs[against]["path"], recs[against]["path"], 0.1, 0.3)["etk_mean_J"]
+        row["etk_ratio"] = err["etk_mean_J"] / err["etk_ref_J"]
         row["scene"] = scene
         rows.append(row)
         print(json.dumps(row), flush=True)

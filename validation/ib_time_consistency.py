@@ -17,6 +17,7 @@ import math
 import time
 
 from vigs_jax.fluid.cases import ZICK_HOMSY_SC
+from vigs_jax.fluid.ib import SIGMA_REF
 
 # d / L of the sphere at each solid fraction, and the relaxation time in L^2 / nu
 def _geometry(phi):
@@ -31,7 +32,7 @@ def main(argv=None) -> int:
     ap.add_argument("--visc", type=float, nargs="+", default=[1e-4, 1e-3, 0.01, 0.0375, 0.15])
     ap.add_argument("--passes", type=int, nargs="+", default=[1])
     ap.add_argument("--forcing", nargs="+", default=["cfdem"])
-    ap.add_argument("--sigma-ref", type=float, nargs="+", default=[0.035])
+    ap.add_argument("--sigma-ref", type=float, nargs="+", default=[SIGMA_REF])
     ap.add_argument("--d-cells", type=float, default=8.0)
     ap.add_argument("--tau", type=float, default=12.0, help="run length in relaxation times")
     ap.add_argument("--json", default=None)
@@ -57,7 +58,7 @@ def main(argv=None) -> int:
                 for vn in args.visc:
                     t = time.perf_counter()
                     r = periodic_array(phi=phi, cells=cells, visc_number=vn, time_visc=args.tau * tau,
-                                       iterations=passes, forcing=forcing, sigma_ref=sref or 0.035)
+                                       iterations=passes, forcing=forcing, sigma_ref=sref or SIGMA_REF)
                     r.update(forcing=forcing, sigma_ref=sref, passes=passes, visc_number=vn, wall_s=time.perf_counter() - t,
                              err_stress=r["K_stress"] / r["K_reference"] - 1.0,
                              err_balance=r["K_balance"] / r["K_reference"] - 1.0)

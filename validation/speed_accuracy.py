@@ -112,7 +112,7 @@ def _errors(path, ref, t0, t1):
 
     e, e_ref = etk(path), etk(ref)
     return {"dP_ek": float(np.abs(p[0] - q[0]).sum()), "dP_force": float(np.abs(p[1] - q[1]).sum()),
-            "etk_mean_J": e, "etk_rel_err": abs(e / e_ref - 1)}
+            "etk_mean_J": e, "etk_ref_J": e_ref, "etk_rel_err": abs(e / e_ref - 1)}
 
 
 def _packing(cfg_name, path, perturb=0.0):

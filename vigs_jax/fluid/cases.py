@@ -79,7 +79,7 @@ def poiseuille(radius_cells: int = 60, visc_number: float = 0.16, time_visc: flo
 
 
 def periodic_array(phi: float = 0.064, cells: int = 16, visc_number: float = 0.16, time_visc: float = 0.6,
-                   iterations: int = 3, dtype=jnp.float64, forcing: str = "cfdem", sigma_ref: float = 0.035):
+                   iterations: int = 3, dtype=jnp.float64, forcing: str = "cfdem", sigma_ref: float = ib.SIGMA_REF):
     """Stokes flow through a simple cubic array (one fixed sphere in a periodic cube).
 
     Box L = ``cells`` dx, sphere radius from phi; body force G along x, Re << 1.
@@ -119,7 +119,7 @@ def periodic_array(phi: float = 0.064, cells: int = 16, visc_number: float = 0.1
 
 def settling_sphere(case: str = "E4", d_cells: float = 8.0, t_end: float = 1.2, cfl: float = 0.3,
                     substeps: int = 10, iterations: int = 3, dtype=jnp.float64, dt: float | None = None,
-                    forcing: str = "cfdem", sigma_ref: float = 0.035, advection_substeps: int = 1):
+                    forcing: str = "cfdem", sigma_ref: float = ib.SIGMA_REF, advection_substeps: int = 1):
     """ten Cate et al. (2002): a sphere released from rest settles in a closed box.
 
     The sphere (d = 15 mm, 1120 kg/m^3) starts with its centre 120 mm above the

@@ -219,6 +219,12 @@ def correct_velocity(u, grid: Grid, coeffs):
     return _on_inner_faces(u, grid, lambda c, uc: (1.0 - coeffs[c][0]) * uc + coeffs[c][1])
 
 
+#: sigma_ref of :func:`correct_velocity_consistent`: the step (in viscous + advective
+#: number) at which its blend equals cfdemSolverIB's; calibrated on Zick & Homsy's
+#: phi = 0.343 array at d/8 (docs/ib_time_consistency.md). fluid.ib_sigma_ref's default.
+SIGMA_REF = 0.035
+
+
 def correct_velocity_consistent(u, grid: Grid, coeffs, visc_number, dt: float, sigma_ref: float, passes: int = 1,
                                 rate: str = "slip"):
     """:func:`correct_velocity` with a blend that is consistent in time.

@@ -87,7 +87,7 @@ def geometry(grid: Grid, x, v, w, radius: float, s_wall) -> Geometry:
 
 def ib_fluid_step(grid: Grid, h: Hydro, x, v, w, radius: float, rho, nu, dt, n_force=None, body=None,
                   ddt_voidfraction: bool = False, iterations: int = 1, forcing: str = "cfdem",
-                  sigma_ref: float = 0.035, advection_substeps: int = 1, geom: Geometry | None = None) -> Hydro:
+                  sigma_ref: float = ib.SIGMA_REF, advection_substeps: int = 1, geom: Geometry | None = None) -> Hydro:
     """One fluid step with immersed spheres (steps 1-5 of the module docstring).
 
     Args:

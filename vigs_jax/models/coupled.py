@@ -122,13 +122,12 @@ class CoupledModel:
         fl = self.scene.fluid
         m = fl.substeps
         # the spheres are held over the sub-steps: their cells and coefficients once
-        geom = geometry(self.grid, x, v, w, self.scene.radius, state.fluid.s_wall) if m > 1 else None
+        geom = geometry(self.grid, x, v, w, self.scene.radius, state.fluid.s_wall)
 
         def sub(h):
             return ib_fluid_step(self.grid, h, x, v, w, self.scene.radius, params.fluid_density,
                                  params.viscosity, params.dt * self.n_couple / m, n_force=self.scene.n_particles,
-                                 geom=geom,
-                                 ddt_voidfraction=fl.ddt_voidfraction, iterations=fl.ib_iterations,
+                                 geom=geom, ddt_voidfraction=fl.ddt_voidfraction, iterations=fl.ib_iterations,
                                  forcing=fl.ib_forcing, sigma_ref=fl.ib_sigma_ref,
                                  advection_substeps=fl.advection_substeps)
 
