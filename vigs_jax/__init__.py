@@ -12,9 +12,11 @@ The public API, flat (every name has a docstring)::
     sw = vigs_jax.run_sweep(vigs_jax.load_sweep("sweep_demo"), "sweep.h5")
     s = vigs_jax.sensitivity(model, state, params, wrt=("vibration.amplitude",))
 """
+from ._jaxmd import register as _register_jaxmd
 from ._platform import configure_xla as _configure_xla
 
 _configure_xla()
+_register_jaxmd()  # jax-md's list modules without its 4-6 s package import (_jaxmd.py)
 
 __version__ = "0.1.0"
 

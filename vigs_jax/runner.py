@@ -51,7 +51,11 @@ def chunk_body(model, steps_per_series: int, series_per_snap: int, n_snap: int, 
     adv = model.advance_batched if batched else model.advance
 
     def series_block(s, p):
-        s = adv(s, p, steps_per_series)
+        if batched:  # a batch is replayed as a whole; its masked members may carry stale bits
+            s = adv(s, p, steps_per_series)
+        else:  # after an overflow the chunk is replayed anyway: skip the rest of it (cheap replays)
+            over = (model.error(s) & int(OVERFLOW)) != 0
+            s = jax.lax.cond(over, lambda x: x, lambda x: adv(x, p, steps_per_series), s)
         rec = {**vm(model.series)(s, p), ERROR_SERIES: vm(model.error)(s)}
         return vm(model.reset_counts)(s), rec
 
@@ -253,9 +257,13 @@ def snapshot_stepper(model, params, *, steps_per_series: int, series_per_snap: i
     replay does not trip inside that interval (it should: the same operations from the
     same state), the interval's end is reported instead.
     """
+    from ._platform import choices
+
     realloc = reallocate or (model.reallocate_batch if batched else model.reallocate)
     locate = locate or locate_fn(model, batched)
     steps_per_chunk_snap = steps_per_series * series_per_snap
+    fit_every = choices().fit_every  # a host read of the lists: every chunk on CPU only
+    chunks_done = [0]
 
     def step(state, t):
         n = n_snap(t)
@@ -277,7 +285,8 @@ def snapshot_stepper(model, params, *, steps_per_series: int, series_per_snap: i
             inside = want & (first >= j * steps_per_series) & (first < (j + 1) * steps_per_series)
             steps = np.where(inside, first + 1, (j + 1) * steps_per_series)
             stop_t = t + steps * (snap_dt / steps_per_chunk_snap)
-        if fit and not batched and not stop.any():
+        chunks_done[0] += 1
+        if fit and not batched and not stop.any() and chunks_done[0] % fit_every == 0:
             new = model.fit(new, params)
         return Chunk(new, t + n * snap_dt, (snaps, series, n), stop, r, stop_t)
 

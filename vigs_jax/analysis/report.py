@@ -19,6 +19,7 @@ from functools import partial
 
 import numpy as np
 
+from .._platform import choices
 from . import convection, kinematics, series, voronoi, voronoi_rays, vwgi
 
 
@@ -110,7 +111,8 @@ def analyze_run(path, t_from: float | None = None, field_cycles: int = 40, voron
 
     # ---- Voronoi volumes of the snapshots needed ------------------------------
     n = x_w.shape[1]
-    on_cpu = jax.default_backend() == "cpu"
+    pick = choices()
+    on_cpu = pick.analysis_threads
     per = 1 if on_cpu else batch  # CPU: single snapshots on threads; accelerators: vmapped batches
     if voronoi_spacing_d is None:
         one = voronoi_rays.make_ray_voronoi(n, R, 0.0, height, directions=voronoi_directions, batched=per > 1)
@@ -223,10 +225,12 @@ def analyze_run(path, t_from: float | None = None, field_cycles: int = 40, voron
         names += ["Power_t", "Power_d", "Power_b"]
     yv = np.concatenate(vals, axis=-1)
     lattice = vwgi.MeshLattice(mesh, mesh_spacing_d * d, float(hs.max()))
-    # slots and sums as two programs: 2x faster on CPU than one (vwgi.interpolate_on_slots)
-    slots = jax.jit(lattice.slots)
-    sums = jax.jit(lambda pt, r2, x, v, y: vwgi.interpolate_on_slots(lattice, pt, r2, x, v, y, hs))
-    interp = lambda x, v, y: sums(*slots(x), x, v, y)  # noqa: E731
+    if pick.vwgi_two_programs:  # slots and sums as two programs: 2x faster on CPU (vwgi.interpolate_on_slots)
+        slots = jax.jit(lattice.slots)
+        sums = jax.jit(lambda pt, r2, x, v, y: vwgi.interpolate_on_slots(lattice, pt, r2, x, v, y, hs))
+        interp = lambda x, v, y: sums(*slots(x), x, v, y)  # noqa: E731
+    else:
+        interp = jax.jit(lambda x, v, y: vwgi.interpolate_on_lattice(lattice, x, v, y, hs))
 
     def field(j):
         res = interp(jnp.asarray(x_w[fi[j]]), jnp.asarray(vols[fi[j]]), jnp.asarray(yv[j]))

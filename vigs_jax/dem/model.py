@@ -92,11 +92,20 @@ class DEMModel:
         """One step of a vmapped batch (leading axis B on state, params and loads).
 
         A vmapped ``cond`` is a select: every member would rebuild its list whenever
-        one needs it. The skin test is hoisted out of the vmap instead, and only the
-        members that need it rebuild, one after another."""
+        one needs it. The skin test is hoisted out of the vmap, and then (the backend's
+        choice, ``_platform.choices().batched_rebuild``) on CPU only the members that
+        need it rebuild, one after another; on a GPU every member rebuilds at once,
+        vmapped, when any needs it (a rebuild of a list that is still exact changes
+        no contact: history is carried by partner identity)."""
+        from .._platform import choices
+
         axes = None if loads is None else 0
         s = jax.vmap(integrator.kick_drift, in_axes=(None, 0, 0, axes))(self, state, params, loads)
         flags = jax.vmap(lists.needs_rebuild, in_axes=(None, 0, 0))(self, s, params)
+        if choices().batched_rebuild == "all":
+            every = lambda sb: jax.vmap(lists.rebuild, in_axes=(None, 0, 0))(self, sb, params)  # noqa: E731
+            s = jax.lax.cond(jnp.any(flags), every, lambda x: x, s)
+            return jax.vmap(integrator.force_kick, in_axes=(None, 0, 0, axes))(self, s, params, loads)
 
         def rebuild_members(sb):
             def body(b, sb):

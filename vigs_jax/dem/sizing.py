@@ -27,6 +27,16 @@ from .lists import pair_history, rebuild_walls, with_pair_history
 from .state import Capacities, State
 
 
+# The host-side sizing steps as whole programs: run eagerly, their ~600 small jnp
+# operations were each lowered (and compiled, or loaded from the persistent cache) as a
+# program of its own in every process: ~5 s of a short run's fixed cost on this CPU.
+_remap = jax.jit(nb.remap_history, static_argnums=2)
+_rebuild_walls = jax.jit(rebuild_walls, static_argnums=(0, 2))
+_evaluate = jax.jit(evaluate, static_argnums=0)
+_box_positions = jax.jit(lambda dem, pos, phase, params: nb.to_box(dem.spec, all_positions(dem.wall_sites, pos, phase, params)),
+                         static_argnums=0)
+
+
 def _round_up(n: int, k: int) -> int:
     return int(-(-n // k) * k)
 
@@ -68,7 +78,7 @@ def cell_occupancy(dem, state: State, params) -> int:
     """Most spheres in one cell of the cell list now."""
     if state.nbr.cell_size is None:
         return 0
-    pos = np.asarray(nb.to_box(dem.spec, all_positions(dem.wall_sites, state.pos, state.phase, params)))
+    pos = np.asarray(_box_positions(dem, state.pos, state.phase, params))
     _, counts = np.unique(np.floor(pos / state.nbr.cell_size).astype(np.int64), axis=0, return_counts=True)
     return int(counts.max())
 
@@ -87,20 +97,20 @@ def resize(dem, state: State, params, caps: Capacities) -> State:
     see the module docstring; cells None = what the positions need). History is
     carried over by partner identity; overflow bits are cleared."""
     sc = dem.scene
-    allpos = nb.to_box(dem.spec, all_positions(dem.wall_sites, state.pos, state.phase, params))
+    allpos = _box_positions(dem, state.pos, state.phase, params)
     new = dem.nbr_fns.allocate(allpos)  # jax-md sizes the list: occupancy x capacity_multiplier
     cells = new.cell_list_capacity
     if cells is not None:
         cells = max(cells, caps.cells or 0)
     new = with_capacity(new, max(caps.pairs, new.idx.shape[1]), cells, dem.spec.n_total)
     cap = new.idx.shape[1]
-    hist = nb.remap_history(state.nbr.idx, new.idx, dem.spec.n_total, pair_history(state))
+    hist = _remap(state.nbr.idx, new.idx, dem.spec.n_total, pair_history(state))
     state = with_pair_history(state.set(nbr=new), hist)
     k = quantize(max(caps.active, int(np.sum(np.asarray(hist[2])) * sc.capacity_multiplier)))
     state = state.set(pair_active=jnp.full((k,), cap, jnp.int32))
     cw = max(caps.walls, walls.initial_capacity(state.pos, sc.radius, sc.cyl_radius, sc.cyl_height,
                                                 sc.skin, sc.capacity_multiplier))
-    state = rebuild_walls(dem, state, quantize(cw))
+    state = _rebuild_walls(dem, state, quantize(cw))
     return state.set(error=state.error & ~int(OVERFLOW))
 
 
@@ -115,7 +125,7 @@ def allocate(dem, pos, params, vel=None, omega=None) -> State:
     zeros = jnp.zeros((n, 3), dt)
     phase = jnp.zeros((3,), dt)
     allpos = all_positions(dem.wall_sites, pos, phase, params)
-    nbr = dem.nbr_fns.allocate(nb.to_box(dem.spec, allpos))
+    nbr = dem.nbr_fns.allocate(_box_positions(dem, pos, phase, params))
     cap = nbr.idx.shape[1]
     roll = sc.rolling_model == "epsd2"
     empty = lambda c: jnp.zeros((c, 3), dt)  # noqa: E731
@@ -134,7 +144,7 @@ def allocate(dem, pos, params, vel=None, omega=None) -> State:
     touching = int(np.sum(np.linalg.norm(p[i[ok]] - p[j[ok]], axis=-1) < 2 * sc.radius))
     want = Capacities(0, max(int(touching * 2 * sc.capacity_multiplier), quantize(cap) // 2), 0, None)
     state = resize(dem, state, params, want)
-    state = evaluate(dem, state, params)
+    state = _evaluate(dem, state, params)
     return state.set(counts=jnp.zeros((5,), jnp.int32))
 
 

@@ -7,6 +7,7 @@ missed, and the ~3N always-on wall contacts shrink to the few near a wall.
 """
 from __future__ import annotations
 
+import jax
 import jax.numpy as jnp
 
 SIDE, BOTTOM, TOP = 0, 1, 2
@@ -50,10 +51,13 @@ def geometry(pos, rows, radius, cyl_radius, cyl_height):
     return jnp.where(valid, delta, -1.0), en, jnp.where(valid, i, n), wall
 
 
+_gaps_jit = jax.jit(lambda pos, r, cr, ch: gaps(pos, r, cr, ch), static_argnums=(1, 2, 3))
+
+
 def initial_capacity(pos, radius, cyl_radius, cyl_height, skin, multiplier: float) -> int:
     """Host-side capacity: candidates now x multiplier, at least N/8 + 16."""
     import numpy as np
 
     n = pos.shape[0]
-    count = int(np.sum(np.asarray(gaps(jnp.asarray(pos), radius, cyl_radius, cyl_height)) > -skin))
+    count = int(np.sum(np.asarray(_gaps_jit(jnp.asarray(pos), radius, cyl_radius, cyl_height)) > -skin))
     return int(max(np.ceil(count * multiplier), n // 8 + 16))

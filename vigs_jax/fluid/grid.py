@@ -219,6 +219,11 @@ def max_abs(*arrays) -> jnp.ndarray:
     float max, which must propagate NaN, took 3.4 ms per 120x160x120 float32 array
     on 2 cores against 0.9 ms this way.
     """
+    from .._platform import choices
+
+    if not choices().max_abs_bits:  # accelerators: the float max is as fast (one pass)
+        out = [jnp.max(jnp.abs(jax.lax.stop_gradient(a))) for a in arrays]
+        return jnp.max(jnp.stack(out)) if len(out) > 1 else out[0]
     out = []
     for a in arrays:
         a = jax.lax.stop_gradient(a)

@@ -1,0 +1,134 @@
+"""Backend-aware choices, the persistent compilation cache and the jax-md import (issue 18)."""
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+
+import jax
+import numpy as np
+import pytest
+
+from vigs_jax import _platform
+from vigs_jax.dem import sizing
+
+from helpers import setup, tiny_config
+
+
+def _py(code, **env):
+    e = {k: v for k, v in os.environ.items() if k not in ("XLA_FLAGS", "JAX_COMPILATION_CACHE_DIR")}
+    e.update(env)
+    return subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=e, timeout=300)
+
+
+@pytest.mark.parametrize("plats,want", [("cpu", "cpu"), ("cuda", "gpu"), ("cuda,cpu", "gpu"), ("rocm", "gpu"), ("CPU", "cpu")])
+def test_planned_backend_from_jax_platforms(monkeypatch, plats, want):
+    monkeypatch.setenv("JAX_PLATFORMS", plats)
+    assert _platform.planned_backend() == want
+
+
+def test_cpu_flag_only_for_the_cpu_backend():
+    """The YNNPACK flag is set for the CPU backend, and not where an accelerator computes."""
+    r = _py("import vigs_jax, os; print(os.environ.get('XLA_FLAGS', ''))", JAX_PLATFORMS="cpu")
+    assert r.returncode == 0 and "xla_cpu_experimental_ynn_fusion_type" in r.stdout, r.stderr
+    r = _py("import vigs_jax, os; print(repr(os.environ.get('XLA_FLAGS', '')))", JAX_PLATFORMS="cuda")
+    assert r.returncode == 0 and "ynn" not in r.stdout, r.stderr
+
+
+def test_cache_dir_rules(monkeypatch, tmp_path):
+    monkeypatch.delenv("JAX_COMPILATION_CACHE_DIR", raising=False)
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
+    monkeypatch.delenv("VIGS_COMPILE_CACHE", raising=False)
+    assert _platform.cache_dir() == str(tmp_path / "vigs_jax" / "xla")
+    for off in ("off", "0", "false", "NO"):
+        monkeypatch.setenv("VIGS_COMPILE_CACHE", off)
+        assert _platform.cache_dir() is None
+    monkeypatch.setenv("VIGS_COMPILE_CACHE", str(tmp_path / "c"))
+    assert _platform.cache_dir() == str(tmp_path / "c")
+    monkeypatch.delenv("VIGS_COMPILE_CACHE")
+    monkeypatch.setenv("JAX_COMPILATION_CACHE_DIR", "/some/where")
+    assert _platform.cache_dir() == "/some/where"  # the user's own jax cache is kept
+
+
+_CACHED = ("import vigs_jax, jax, jax.numpy as jnp\n"
+           "f = jax.jit(lambda x: jnp.cumsum(jnp.sin(x) * 3.0) + 1.0)\n"
+           "print(float(f(jnp.arange(37.0))[-1]))\n")
+
+
+def test_persistent_cache_is_written_and_read(tmp_path):
+    """A second process loads the first one's program from the cache; 'off' writes nothing."""
+    cache = tmp_path / "cache"
+    runs = [_py(_CACHED, VIGS_COMPILE_CACHE=str(cache), JAX_LOG_COMPILES="1", JAX_PLATFORMS="cpu") for _ in range(2)]
+    assert all(r.returncode == 0 for r in runs), runs[0].stderr[-2000:]
+    assert runs[0].stdout == runs[1].stdout
+    assert any(cache.iterdir()), "nothing was written to the cache"
+    assert "cache hit" not in runs[0].stderr and "Persistent compilation cache hit" in runs[1].stderr
+    off = tmp_path / "off"
+    r = _py(_CACHED + "print(jax.config.jax_compilation_cache_dir)", VIGS_COMPILE_CACHE="off",
+            JAX_PLATFORMS="cpu", XDG_CACHE_HOME=str(off))
+    assert r.returncode == 0 and r.stdout.strip().endswith("None") and not off.exists(), r.stderr[-2000:]
+
+
+def test_jax_md_without_its_package_import():
+    """vigs_jax imports jax-md's list modules only; any other jax-md module still imports on use."""
+    r = _py("import sys, vigs_jax.dem.model\n"
+            "print('jax_md.energy' in sys.modules, 'e3nn_jax' in sys.modules)\n"
+            "import jax_md\n"
+            "print(callable(jax_md.energy.soft_sphere))\n"
+            "from jax_md import simulate\n"
+            "print(callable(simulate.nve))\n", JAX_PLATFORMS="cpu")
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert r.stdout.split() == ["False", "False", "True", "True"]
+
+
+def test_choices_by_backend(monkeypatch):
+    monkeypatch.delenv("VIGS_BACKEND_CHOICES", raising=False)
+    cpu, gpu = _platform.choices("cpu"), _platform.choices("gpu")
+    assert cpu.batched_rebuild == "members" and gpu.batched_rebuild == "all"
+    assert cpu.fit_every == 1 and gpu.fit_every > 1
+    assert _platform.choices().backend == jax.default_backend()
+    monkeypatch.setenv("VIGS_BACKEND_CHOICES", "gpu")
+    assert _platform.choices() == gpu
+    monkeypatch.setenv("VIGS_BACKEND_CHOICES", "tpu")
+    with pytest.raises(ValueError, match="VIGS_BACKEND_CHOICES"):
+        _platform.choices()
+
+
+def _bed(seed, n=40):
+    rng = np.random.default_rng(seed)
+    pts = []
+    while len(pts) < n:  # non-overlapping spheres of d = 10 mm in a 50 mm x 100 mm cylinder
+        p = np.array([rng.uniform(-0.038, 0.038), rng.uniform(0.006, 0.09), rng.uniform(-0.038, 0.038)])
+        if p[0] ** 2 + p[2] ** 2 < 0.038**2 and all(np.linalg.norm(p - q) > 0.0102 for q in pts):
+            pts.append(p)
+    vel = rng.normal(0.0, 0.5, (n, 3))
+    return np.array(pts), vel
+
+
+def test_gpu_batched_rebuild_matches_members(monkeypatch):
+    """The GPU's batched rebuild (every member's list whenever any needs one) gives the
+    CPU path's trajectories (only the members that need it), and both the single scenes'."""
+    cfg = tiny_config(scene={"particles": {"count": 40}}, time={"dt": 1e-5})
+    members = []
+    for seed in (1, 2, 3):
+        pos, vel = _bed(seed)
+        members.append(setup(cfg, pos, vel=vel))
+    _, dem, params, _ = members[0]
+    caps = [dem.capacities(m[3]) for m in members]
+    target = sizing.Capacities(*(max(c) if c[0] is not None else None for c in zip(*caps)))
+    states = [dem.resize(m[3], params, target) for m in members]
+    batch, bparams = dem.stack(states), jax.tree_util.tree_map(lambda *x: np.stack(x), *[params] * 3)
+    steps = 3000
+    out = {}
+    for mode in ("cpu", "gpu"):
+        monkeypatch.setenv("VIGS_BACKEND_CHOICES", mode)
+        run = jax.jit(lambda s, p: dem.advance_batched(s, p, steps))  # traced anew: reads the choice
+        out[mode] = run(batch, bparams)
+    single = [jax.jit(lambda s, p: dem.advance(s, p, steps))(s, params) for s in states]
+    assert int(np.max(np.asarray(out["gpu"].error))) == 0 and int(np.max(np.asarray(out["cpu"].error))) == 0
+    moved = np.max(np.abs(np.asarray(out["cpu"].pos) - np.asarray(batch.pos)))
+    assert moved > 0.005  # the spheres moved (and the lists were rebuilt) over the run
+    assert int(np.asarray(out["cpu"].nbr.did_buffer_overflow).any()) == 0
+    np.testing.assert_allclose(np.asarray(out["gpu"].pos), np.asarray(out["cpu"].pos), atol=1e-10, rtol=0)
+    for b, s in enumerate(single):
+        np.testing.assert_allclose(np.asarray(out["cpu"].pos[b]), np.asarray(s.pos), atol=1e-10, rtol=0)
