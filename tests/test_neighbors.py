@@ -186,3 +186,50 @@ def test_batched_overflow_reallocates_every_member():
         pk = jax.tree_util.tree_map(lambda x: x[k], pb)
         single, _, _, _ = advance(dem, dem.reallocate(s, pk, factor=4.0), pk, 500, 1, 1)
         np.testing.assert_allclose(np.asarray(a.pos[k]), np.asarray(single.pos), rtol=0, atol=1e-11)
+
+
+def test_half_shell_rebuild_equals_brute_force_and_jax_md():
+    """The traced rebuild (cells.py) finds the pairs closer than cutoff + skin that an
+    O(N^2) search and jax-md's own rebuild find, and flags both overflows."""
+    from vigs_jax.dem import cells
+
+    c = _bed_config(n=60)
+    cfg, dem, p, s = setup(c, _compressed_bed(seed=3))
+    spec = dem.spec
+    allpos = nb.to_box(spec, dem.all_positions(s.pos, s.phase, p))
+    cut = spec.cutoff + spec.skin
+    ours = cells.rebuild(spec, s.nbr, allpos)
+    stale = s.nbr.set(reference_position=jnp.full_like(s.nbr.reference_position, -1e3))
+    theirs = dem.nbr_fns.update(allpos, stale)
+
+    def pairs(idx):
+        i, j = np.asarray(idx)
+        ok = i < spec.n_total
+        return set(zip(i[ok].tolist(), j[ok].tolist()))
+
+    want = nb.brute_force_pairs(np.asarray(allpos), spec.n_free, cut)
+    assert len(want) > 100 and any(b >= spec.n_free for _, b in want)
+    assert pairs(ours.idx) == want == pairs(theirs.idx)
+    assert int(ours.error.code) == 0
+    np.testing.assert_array_equal(np.asarray(ours.reference_position), np.asarray(allpos))
+    grid = cells.grid_shape(spec)
+    edge = np.asarray(spec.box) / grid
+    _, n_found, cell_over, pair_over = cells.pairs_within(allpos, spec.n_free, cut, grid, edge, 1, 8)
+    assert bool(cell_over) and bool(pair_over) and int(n_found) > 8
+
+
+def test_remap_of_touching_slots_equals_the_full_remap():
+    """After a step the history is zero outside the touching slots, so remapping only those
+    (remap_active, the traced rebuild's) gives the full remap's result."""
+    c = _bed_config(n=60)
+    vel = np.random.default_rng(1).normal(0.0, 0.1, (60, 3))   # tangential motion: non-zero springs
+    cfg, dem, p, s = setup(c, _compressed_bed(seed=5), vel=vel)
+    s = dem.evaluate(s, p)                                  # a second evaluation: springs grow
+    hist = lists.pair_history(s)
+    assert int(np.sum(np.asarray(s.pair_touch))) > 20 and float(np.max(np.abs(np.asarray(s.pair_shear)))) > 0
+    perm = np.random.default_rng(0).permutation(s.nbr.idx.shape[1])
+    new_idx = s.nbr.idx[:, perm]
+    full = nb.remap_history(s.nbr.idx, new_idx, dem.spec.n_total, hist)
+    act = nb.remap_active(s.nbr.idx, s.pair_active, new_idx, dem.spec.n_total, hist)
+    for a, b in zip(jax.tree_util.tree_leaves(full), jax.tree_util.tree_leaves(act)):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))

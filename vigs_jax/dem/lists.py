@@ -9,8 +9,8 @@ import jax
 import jax.numpy as jnp
 
 from ..errors import Error
+from . import cells, walls
 from . import neighbors as nb
-from . import walls
 from .layer import all_positions
 from .state import State
 
@@ -42,11 +42,12 @@ def rebuild_walls(dem, state: State, capacity: int) -> State:
 
 
 def rebuild(dem, state: State, params) -> State:
-    """Rebuild the pair list (jax-md's own skin/2 test always agrees when
-    :func:`needs_rebuild` is true) and the wall candidates, carrying the history."""
+    """Rebuild the pair list (the half-shell search of cells.py, in jax-md's format and
+    capacities) and the wall candidates, carrying the history."""
     allpos = all_positions(dem.wall_sites, state.pos, state.phase, params)
-    new = dem.nbr_fns.update(nb.to_box(dem.spec, allpos), state.nbr)
-    hist = nb.remap_history(state.nbr.idx, new.idx, dem.spec.n_total, pair_history(state))
+    new = cells.rebuild(dem.spec, state.nbr, nb.to_box(dem.spec, allpos))
+    # the history is zero outside the touching slots of the last evaluation: carry those
+    hist = nb.remap_active(state.nbr.idx, state.pair_active, new.idx, dem.spec.n_total, pair_history(state))
     state = with_pair_history(state.set(nbr=new), hist)
     return rebuild_walls(dem, state, state.wall_rows.shape[0])
 

@@ -106,6 +106,32 @@ def remap_history(old_idx, new_idx, n_total: int, arrays):
     return jax.tree_util.tree_map(take, arrays)
 
 
+def remap_active(old_idx, active, new_idx, n_total: int, arrays):
+    """:func:`remap_history` for lists whose per-slot arrays are zero outside the
+    ``active`` slots ((K,) int32 slot indices, fill = C_old): only those K pairs are
+    looked up, so the sort is over K keys instead of C_old (60 against 440 us per
+    rebuild on the paper bed: XLA's CPU sort is ~150 ns per key). The contact law
+    leaves the history of non-touching slots zero (forces.pair_forces), so the
+    result equals :func:`remap_history`'s (tested)."""
+    cap = old_idx.shape[1]
+    on = active < cap
+    slot = jnp.where(on, active, 0)
+    k_old = jnp.where(on, pair_keys(old_idx[:, slot], n_total), jnp.iinfo(jnp.int32).max)
+    order = jnp.argsort(k_old)
+    k_sorted = k_old[order]
+    k_new = pair_keys(new_idx, n_total)
+    pos = jnp.clip(jnp.searchsorted(k_sorted, k_new), 0, k_old.shape[0] - 1)
+    found = (k_sorted[pos] == k_new) & (new_idx[0] < n_total)
+    src = slot[order[pos]]
+
+    def take(a):
+        got = a[src]
+        mask = found.reshape(found.shape + (1,) * (a.ndim - 1))
+        return jnp.where(mask, got, jnp.zeros_like(got))
+
+    return jax.tree_util.tree_map(take, arrays)
+
+
 def force_rebuild(spec: ListSpec, nbr_fns, nbr, pos, history):
     """Unconditional rebuild (tests, restarts): jax-md is asked with a stale reference."""
     stale = nbr.set(reference_position=jnp.full_like(nbr.reference_position, -1e3))

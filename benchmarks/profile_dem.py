@@ -1,0 +1,110 @@
+"""Where a DEM step's time goes: the paper's dry scene, one float32 scene (issue 18, item 4b).
+
+Each part is jitted as a loop of its own and timed on the same fluidised state (best of
+``--repeats`` after a warm-up): the whole step as the driver runs it, the step without
+the list check, the contact evaluation, its pair and wall halves, one list rebuild,
+the skin test, and the rebuild rate of the whole step's loop. Pin it to one core to
+compare with serial LIGGGHTS: ``taskset -c 0 python benchmarks/profile_dem.py --state RUN.h5``.
+
+    python benchmarks/profile_dem.py --state RUN.h5 [--steps 2000] [--json out.json]
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import time
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--state", required=True, help="a run file of the paper's dry scene (its last snapshot)")
+    ap.add_argument("--steps", type=int, default=2000)
+    ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--json", default=None)
+    args = ap.parse_args(argv)
+
+    import vigs_jax  # noqa: F401  (XLA flags, first)
+    import jax
+    import jax.numpy as jnp
+
+    from vigs_jax import build, config
+    from vigs_jax.dem import integrator, lists, sizing
+    from vigs_jax.outputs import open_run
+    from vigs_jax.run import advance
+
+    cfg = config.load("paper_vdgs")
+    dem = build(cfg.scene)
+    params = jax.tree_util.tree_map(jnp.asarray, cfg.params)
+    with open_run(args.state, min_snapshots=1) as run:
+        state = dem.init_state(run.snapshots("position", -1), params, vel=run.snapshots("velocity", -1),
+                               omega=run.snapshots("angular_velocity", -1))
+    state = advance(dem, state, params, 250, 1, 4)[0]
+    state = dem.canonical(sizing.fit(dem, state, params, slack=1.0))
+    n = args.steps
+
+    def loop(body):
+        return jax.jit(lambda s: jax.lax.fori_loop(0, n, lambda _, x: body(x), s))
+
+    def counted(s):
+        s, c = s
+        need = lists.needs_rebuild(dem, integrator.kick_drift(dem, s, params), params)
+        return dem.step(s, params), c + need.astype(jnp.int32)
+
+    # every loop advances the bed (a loop of a function of a fixed state would be hoisted)
+    parts = {
+        "step (as the driver runs it)": loop(lambda s: dem.step(s, params)),
+        "step without the list check (stale list: timing only)":
+            loop(lambda s: integrator.force_kick(dem, integrator.kick_drift(dem, s, params), params)),
+        "kick + drift only": loop(lambda s: integrator.kick_drift(dem, s, params)),
+        "step with a rebuild every step": loop(lambda s: integrator.force_kick(
+            dem, lists.rebuild(dem, integrator.kick_drift(dem, s, params), params), params)),
+    }
+    res = {}
+    for name, fn in parts.items():
+        jax.block_until_ready(fn(state).pos)
+        best = float("inf")
+        for _ in range(args.repeats):
+            t0 = time.perf_counter()
+            jax.block_until_ready(fn(state).pos)
+            best = min(best, time.perf_counter() - t0)
+        res[name] = 1e6 * best / n
+    res["one list rebuild (pairs + history + wall candidates)"] = (
+        res["step with a rebuild every step"] - res["step without the list check (stale list: timing only)"])
+    from vigs_jax.dem import neighbors as nb
+    from vigs_jax.dem.layer import all_positions
+
+    allpos = nb.to_box(dem.spec, all_positions(dem.wall_sites, state.pos, state.phase, params))
+    stale = state.nbr.set(reference_position=jnp.full_like(state.nbr.reference_position, -1e3))
+    from vigs_jax.dem import cells
+
+    for name, fn, a in (("jax-md's rebuild of the pair list alone", jax.jit(lambda p, nb_: dem.nbr_fns.update(p, nb_).idx), (allpos, stale)),
+                        ("the half-shell rebuild of the pair list alone (cells.py)", jax.jit(lambda p, nb_: cells.rebuild(dem.spec, nb_, p).idx), (allpos, stale))):
+        jax.block_until_ready(fn(*a))
+        best = float("inf")
+        for _ in range(20 * args.repeats):
+            t0 = time.perf_counter()
+            jax.block_until_ready(fn(*a))
+            best = min(best, time.perf_counter() - t0)
+        res[name] = 1e6 * best
+    cnt = jax.jit(lambda s: jax.lax.fori_loop(0, n, lambda _, x: counted(x), (s, jnp.int32(0))))
+    rebuilds = int(cnt(state)[1])
+    res["rebuilds per 1000 steps"] = 1000.0 * rebuilds / n
+    caps = dem.capacities(state)
+    step_us = res["step (as the driver runs it)"]
+    n_free = cfg.scene.n_particles
+    res["particle-steps/s"] = n_free / (step_us * 1e-6)
+    res["wall s per simulated s"] = step_us * 1e-6 / cfg.time.dt
+    res["capacities"] = {"pairs": caps.pairs, "touching": caps.active, "walls": caps.walls, "cells": caps.cells}
+    print("| part | us per step (per call for the rebuild) |\n|---|---|")
+    for k, v in res.items():
+        if isinstance(v, float):
+            print(f"| {k} | {v:.4g} |")
+    print(json.dumps(res["capacities"]))
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump(res, f, indent=1)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

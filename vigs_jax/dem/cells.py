@@ -1,0 +1,116 @@
+"""The pair-list rebuild of a running bed: a half-shell cell search (traced, no sort).
+
+jax-md sizes and allocates the lists (``neighbors.make_neighbor_fns``: its cell list
+and OrderedSparse format decide the capacities, on the host). The rebuilds inside the
+compiled step, ~30 per 1000 steps on the paper's fluidised bed, are done here instead:
+jax-md's rebuild took 2.6-2.8 ms of a 153 us step's 70 us of list upkeep on this CPU
+(its cell list sorts the spheres, and every pair is tested from both sides), this one
+~1.0 ms for the same pairs (benchmarks/profile_dem.py, BENCHMARKS.md):
+
+* spheres are binned into cells of at least cutoff + skin with ``capacity`` slots per
+  cell by rounds of scatter-min (a sphere takes the lowest free slot of its cell; no
+  sort);
+* each sphere looks at its own cell (partners of larger index) and the 13 cells of the
+  forward half of its 26 neighbours, so every pair is tested once (half the work of
+  a full-shell search), with the positions gathered cell-row by cell-row;
+* the pairs closer than cutoff + skin are compacted in two levels (a per-sphere count,
+  then each output slot finds its sphere and its rank by binary search), which is
+  cheaper on XLA's CPU backend than one ``nonzero`` over every candidate.
+
+The result is jax-md's OrderedSparse list (i < j, empty slots = n_total, layer-layer
+pairs left out), tested equal as a set to jax-md's own rebuild and to brute force
+(tests/test_neighbors.py). Overflows set jax-md's error bits (a cell over
+``capacity``, more pairs than the list's slots), so the driver's replay grows them.
+"""
+from __future__ import annotations
+
+import itertools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax_md.partition import PartitionErrorCode as PEC
+
+#: the forward half of a cell's 26 neighbours (lexicographically positive offsets)
+_FORWARD = np.array([o for o in itertools.product((-1, 0, 1), repeat=3) if o > (0, 0, 0)], np.int32)
+
+
+def grid_shape(spec) -> np.ndarray:
+    """(3,) cells per axis: as many as fit with an edge of at least cutoff + skin."""
+    return np.maximum(np.floor(np.asarray(spec.box) / (spec.cutoff + spec.skin)).astype(np.int64), 1)
+
+
+def cell_table(pos, grid: np.ndarray, edge, capacity: int):
+    """Bin spheres into cells. pos (N, 3) [m] in the box; returns (table (n_cells + 1, capacity)
+    int32 sphere ids (N = empty; the last row is the empty cell), cell (N, 3) int32,
+    flat (N,) int32 cell index, overflow () bool: a sphere found no free slot)."""
+    n = pos.shape[0]
+    ncell = int(np.prod(grid))
+    g = jnp.asarray(grid, jnp.int32)
+    cell = jnp.clip(jnp.floor(pos / jnp.asarray(edge, pos.dtype)).astype(jnp.int32), 0, g - 1)
+    flat = (cell[:, 0] * g[1] + cell[:, 1]) * g[2] + cell[:, 2]
+    ids = jnp.arange(n, dtype=jnp.int32)
+    placed = jnp.zeros((n,), bool)
+    cols = []
+    for _ in range(capacity):  # each round, the lowest unplaced id of every cell takes the next slot
+        want = jnp.where(placed, ncell, flat)
+        win = jnp.full((ncell + 1,), n, jnp.int32).at[want].min(ids)
+        placed = placed | ((win[flat] == ids) & ~placed)
+        cols.append(win.at[ncell].set(n))
+    return jnp.stack(cols, axis=1), cell, flat, ~jnp.all(placed)
+
+
+def pairs_within(pos, n_free: int, cutoff_total: float, grid: np.ndarray, edge: np.ndarray, capacity: int,
+                 slots: int):
+    """Every pair (i < j, not both layer spheres) closer than ``cutoff_total`` [m].
+
+    Args:
+      pos: (N, 3) [m] all spheres (free first, then the layer), inside the box.
+      grid: (3,) cells per axis and edge (3,) [m] their edges, each >= cutoff_total
+        (:func:`grid_shape`); capacity: slots per cell; slots: pair slots of the output.
+    Returns:
+      idx (2, slots) int32 (empty = N), count () int32 pairs found, cell_over () bool,
+      pair_over () bool (count > slots).
+    """
+    n = pos.shape[0]
+    ncell = int(np.prod(grid))
+    g = jnp.asarray(grid, jnp.int32)
+    table, cell, flat, cell_over = cell_table(pos, grid, edge, capacity)
+    nb_cell = cell[:, None, :] + jnp.asarray(_FORWARD)[None]
+    inside = jnp.all((nb_cell >= 0) & (nb_cell < g), axis=-1)
+    nb_flat = jnp.where(inside, (nb_cell[..., 0] * g[1] + nb_cell[..., 1]) * g[2] + nb_cell[..., 2], ncell)
+    cells = jnp.concatenate([flat[:, None], nb_flat], axis=1)               # (N, 14)
+    padded = jnp.concatenate([pos, jnp.full((1, 3), 1e6, pos.dtype)])       # empty slots far away
+    cand = table[cells].reshape(n, -1)                                      # (N, 14 capacity)
+    cpos = padded[table][cells].reshape(n, -1, 3)                           # row gathers
+    d2 = jnp.sum((cpos - pos[:, None, :]) ** 2, axis=-1)
+    ids = jnp.arange(n, dtype=jnp.int32)[:, None]
+    own = (jnp.arange(cand.shape[1]) < capacity)[None, :]
+    ok = (cand < n) & jnp.where(own, cand > ids, True) & ((ids < n_free) | (cand < n_free))
+    hit = ok & (d2 < jnp.asarray(cutoff_total, pos.dtype) ** 2)
+    # two-level compaction: rank within a sphere's row, then each slot's sphere and rank
+    within = jnp.cumsum(hit, axis=1, dtype=jnp.int32)                       # (N, K)
+    count = within[:, -1]
+    start = jnp.cumsum(count) - count
+    total = start[-1] + count[-1]
+    s = jnp.arange(slots, dtype=jnp.int32)
+    row = jnp.clip(jnp.searchsorted(start, s, side="right") - 1, 0, n - 1).astype(jnp.int32)
+    rank = s - start[row]
+    col = jax.vmap(lambda w, q: jnp.searchsorted(w, q + 1))(within[row], rank)
+    used = s < total
+    j = jnp.where(used, cand[row, jnp.clip(col, 0, cand.shape[1] - 1)], n)
+    a = jnp.where(used, jnp.minimum(row, j), n)
+    b = jnp.where(used, jnp.maximum(row, j), n)
+    return jnp.stack([a, b]).astype(jnp.int32), total, cell_over, total > slots
+
+
+def rebuild(spec, nbr, pos):
+    """A rebuilt jax-md NeighborList ``nbr`` at ``pos`` (N, 3) [m] (to_box positions):
+    new pairs, reference positions, overflow bits set on its error; capacities unchanged."""
+    grid = grid_shape(spec)
+    edge = np.asarray(spec.box, np.float64) / grid
+    cap = int(nbr.cell_list_capacity)
+    idx, _, cell_over, pair_over = pairs_within(pos, spec.n_free, spec.cutoff + spec.skin, grid, edge, cap,
+                                          nbr.idx.shape[1])
+    err = nbr.error.update(PEC.CELL_LIST_OVERFLOW, cell_over).update(PEC.NEIGHBOR_LIST_OVERFLOW, pair_over)
+    return nbr.set(idx=idx.astype(nbr.idx.dtype), reference_position=pos, error=err)
