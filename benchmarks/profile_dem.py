@@ -75,10 +75,15 @@ def main(argv=None) -> int:
 
     allpos = nb.to_box(dem.spec, all_positions(dem.wall_sites, state.pos, state.phase, params))
     stale = state.nbr.set(reference_position=jnp.full_like(state.nbr.reference_position, -1e3))
-    from vigs_jax.dem import cells
+    timed = [("jax-md's rebuild of the pair list alone", jax.jit(lambda p, nb_: dem.nbr_fns.update(p, nb_).idx), (allpos, stale))]
+    try:  # absent before issue 18 (the script also times older checkouts: PYTHONPATH=OLD)
+        from vigs_jax.dem import cells
 
-    for name, fn, a in (("jax-md's rebuild of the pair list alone", jax.jit(lambda p, nb_: dem.nbr_fns.update(p, nb_).idx), (allpos, stale)),
-                        ("the half-shell rebuild of the pair list alone (cells.py)", jax.jit(lambda p, nb_: cells.rebuild(dem.spec, nb_, p).idx), (allpos, stale))):
+        timed.append(("the half-shell rebuild of the pair list alone (cells.py)",
+                      jax.jit(lambda p, nb_: cells.rebuild(dem.spec, nb_, p).idx), (allpos, stale)))
+    except ImportError:
+        pass
+    for name, fn, a in timed:
         jax.block_until_ready(fn(*a))
         best = float("inf")
         for _ in range(20 * args.repeats):
