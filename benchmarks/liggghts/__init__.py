@@ -1,0 +1,1 @@
+"""LIGGGHTS-PUBLIC peer decks of vigs scenes (deck.py)."""
