@@ -57,8 +57,27 @@ def _children_cpu() -> float:
     return r.ru_utime + r.ru_stime
 
 
-def timed(cmd: list[str], cwd, env, log: Path, timeout: float) -> dict:
-    """Run ``cmd`` to completion; wall [s], children CPU [s], rc; stdout+stderr to ``log``."""
+def _core_busy(core) -> float | None:
+    """Busy seconds of one core since boot (/proc/stat: all but idle and iowait)."""
+    if core is None:
+        return None
+    try:
+        for ln in Path("/proc/stat").read_text().splitlines():
+            p = ln.split()
+            if p[0] == f"cpu{core}":
+                v = [int(x) for x in p[1:]]
+                return (sum(v[:8]) - v[3] - v[4]) / os.sysconf("SC_CLK_TCK")
+    except (OSError, ValueError, IndexError):
+        pass
+    return None
+
+
+def timed(cmd: list[str], cwd, env, log: Path, timeout: float, core=None) -> dict:
+    """Run ``cmd`` to completion; wall [s], children CPU [s], rc; stdout+stderr to ``log``.
+
+    ``core_other_s``: the core's busy time not spent by this process (other processes on
+    the same core: the wall time is inflated by about that much)."""
+    b0 = _core_busy(core)
     c0 = _children_cpu()
     t0 = time.perf_counter()
     with open(log, "w") as fh:
@@ -68,7 +87,10 @@ def timed(cmd: list[str], cwd, env, log: Path, timeout: float) -> dict:
         except subprocess.TimeoutExpired:
             rc = "timeout"
     wall = time.perf_counter() - t0
-    return {"wall_s": wall, "cpu_s": _children_cpu() - c0, "rc": rc, "log": str(log)}
+    cpu = _children_cpu() - c0
+    b1 = _core_busy(core)
+    other = None if b0 is None or b1 is None else max(0.0, b1 - b0 - cpu)
+    return {"wall_s": wall, "cpu_s": cpu, "core_other_s": other, "rc": rc, "log": str(log)}
 
 
 def pin(cmd: list[str], core) -> list[str]:
@@ -89,6 +111,56 @@ def etk_norm_means(t, e, t_from: float, duration: float, norm: float) -> dict:
     whole = (t > eps) & (t <= duration + eps)
     mean = lambda m: float(np.mean(e[m]) / norm) if np.any(m) else None  # noqa: E731
     return {"etk_norm_window": mean(win), "etk_norm_all": mean(whole), "etk_samples": int(np.sum(whole))}
+
+
+LIG_SERIES: dict = {}  # (duration, repeat) -> LIGGGHTS (t, E_TK), for the early-agreement check
+
+
+def early_agreement(t, e, t_ref, e_ref, t_end: float):
+    """Max |E_TK - E_TK_ref| / E_TK_ref over the reference's samples in (0, t_end]: before the
+    chaotic trajectories part (~25 ms here) the same scene agrees sample by sample."""
+    import numpy as np
+
+    t, e, t_ref, e_ref = (np.asarray(a, float) for a in (t, e, t_ref, e_ref))
+    sel = (t_ref > 1e-9) & (t_ref <= t_end + 1e-9) & (e_ref > 0)
+    if not np.any(sel) or len(t) == 0:
+        return None
+    idx = np.clip(np.searchsorted(t, t_ref[sel] - 1e-9), 0, len(t) - 1)
+    if np.max(np.abs(t[idx] - t_ref[sel])) > 1e-7:
+        return None
+    return float(np.max(np.abs(e[idx] - e_ref[sel]) / e_ref[sel]))
+
+
+def vigs_source(args, cwd) -> dict:
+    """Where the timed vigs comes from: vigs_jax's folder, its git commit and whether the
+    tree had uncommitted changes (``vigs`` on PATH may be an editable install of a tree
+    that is being edited). Run from ``cwd``, the folder the timed runs start in (``python -m``
+    puts its working folder first on sys.path)."""
+    cmd, env = vigs_command(args, "x", "x", 0.0, Path("x"))
+    if cmd[1:3] == ["-m", "vigs_jax"]:
+        py = cmd[0]
+    else:  # the vigs script: its interpreter is on the shebang line
+        try:
+            first = Path(cmd[0]).read_text(errors="replace").splitlines()[0]
+            py = first[2:].strip().split()[0] if first.startswith("#!") else sys.executable
+        except (OSError, IndexError):
+            py = sys.executable
+    try:
+        where = subprocess.run([py, "-c", "import os, vigs_jax; print(os.path.dirname(vigs_jax.__file__))"],
+                               env=env, cwd=cwd, capture_output=True, text=True, timeout=120).stdout.strip()
+    except (OSError, subprocess.TimeoutExpired):
+        where = ""
+    info = {"vigs_jax": where or None, "python": py}
+    if where:
+        root = Path(where).parent
+        info["commit"] = git_rev(root)
+        try:
+            st = subprocess.run(["git", "-C", str(root), "status", "--porcelain", "--", "vigs_jax"],
+                                capture_output=True, text=True, check=True).stdout
+            info["uncommitted_changes"] = bool(st.strip())
+        except (OSError, subprocess.CalledProcessError):
+            pass
+    return info
 
 
 def vigs_etk(h5: Path):
@@ -142,7 +214,7 @@ def run_liggghts(args, deck_dir: Path, duration: float, rep: int, norm: float) -
         stale.unlink(missing_ok=True)
     cmd = pin([str(Path(args.lmp).resolve()), "-in", lig_deck.DECK_NAME, "-log", "none"], args.core)
     row = {"code": "liggghts", "duration": duration, "repeat": rep, "cmd": " ".join(cmd), "cwd": str(deck_dir),
-           **timed(cmd, deck_dir, dict(os.environ), log, args.timeout)}
+           **timed(cmd, deck_dir, dict(os.environ), log, args.timeout, args.core)}
     text = log.read_text(errors="replace")
     m = LOOP_RE.search(text)
     row["loop_s"] = float(m.group(1)) if m else None
@@ -151,6 +223,7 @@ def run_liggghts(args, deck_dir: Path, duration: float, rep: int, norm: float) -
     try:
         t, e = lig_deck.read_etk(deck_dir, dt=args.dt)
         row.update(etk_norm_means(t, e, args.etk_from, duration, norm))
+        LIG_SERIES[(duration, rep)] = (t, e)
     except (OSError, ValueError) as exc:
         row["etk_error"] = str(exc)
     return row
@@ -165,7 +238,7 @@ def run_vigs(args, kind: str, cache: Path, work: Path, duration: float, rep: int
     row = {"code": f"vigs_{kind}", "duration": duration, "repeat": rep, "cmd": " ".join(cmd),
            "env": {"VIGS_COMPILE_CACHE": str(cache), **({"PYTHONPATH": env["PYTHONPATH"]} if args.repo else {})},
            "cache_files_before": n_cache_before,
-           **timed(cmd, REPO, env, work / f"vigs_{kind}_D{duration:g}_rep{rep}.out", args.timeout)}
+           **timed(cmd, work, env, work / f"vigs_{kind}_D{duration:g}_rep{rep}.out", args.timeout, args.core)}
     row["cache_files_after"] = sum(1 for _ in cache.rglob("*") if _.is_file()) if cache.exists() else 0
     text = Path(row["log"]).read_text(errors="replace")
     m = VIGS_DONE_RE.search(text)
@@ -174,6 +247,8 @@ def run_vigs(args, kind: str, cache: Path, work: Path, duration: float, rep: int
         try:
             t, e = vigs_etk(out)
             row.update(etk_norm_means(t, e, args.etk_from, duration, norm))
+            if (duration, rep) in LIG_SERIES:
+                row["etk_early_max_rel_diff"] = early_agreement(t, e, *LIG_SERIES[(duration, rep)], args.early)
         except Exception as exc:  # an older checkout's file layout: timing still counts
             row["etk_error"] = f"{type(exc).__name__}: {exc}"
     if not args.keep:
@@ -196,8 +271,8 @@ def markdown(rows: list[dict], durations) -> str:
     by: dict = {}
     for r in rows:
         by.setdefault((r["duration"], r["repeat"]), {})[r["code"]] = r
-    out = ["| D [s] | rep | code | wall | CPU | CPU/wall | own timer | wall / LIGGGHTS | CPU / LIGGGHTS |",
-           "|---|---|---|---|---|---|---|---|---|"]
+    out = ["| D [s] | rep | code | wall | CPU | CPU/wall | others on the core | own timer | wall / LIGGGHTS | "
+           "CPU / LIGGGHTS |", "|---|---|---|---|---|---|---|---|---|---|"]
     for (d, rep), g in sorted(by.items()):
         lg = g.get("liggghts", {})
         for code in ("liggghts", "vigs_cold", "vigs_warm"):
@@ -210,13 +285,16 @@ def markdown(rows: list[dict], durations) -> str:
             rw = r["wall_s"] / lg["wall_s"] if lg.get("wall_s") else None
             rc = r["cpu_s"] / lg["cpu_s"] if lg.get("cpu_s") else None
             out.append(f"| {d:g} | {rep} | {code}{'' if r['rc'] == 0 else ' (rc ' + str(r['rc']) + ')'} | "
-                       f"{_f(r.get('wall_s'))} s | {_f(r.get('cpu_s'))} s | {_f(share, '{:.2f}')} | {own_s} | "
+                       f"{_f(r.get('wall_s'))} s | {_f(r.get('cpu_s'))} s | {_f(share, '{:.2f}')} | "
+                       f"{_f(r.get('core_other_s'))} s | {own_s} | "
                        f"{_f(rw, '{:.1f}')} | {_f(rc, '{:.1f}')} |")
-    out += ["", "E_TK / (m_p a^2 f^2): mean over [etk_from, D] / over the whole run:", "",
-            "| D [s] | rep | LIGGGHTS | vigs cold | vigs warm |", "|---|---|---|---|---|"]
+    out += ["", "E_TK / (m_p a^2 f^2): mean over [etk_from, D] / over the whole run; early: the largest "
+            "relative difference from LIGGGHTS sample by sample over the first --early seconds:", "",
+            "| D [s] | rep | LIGGGHTS | vigs cold | vigs warm | early, cold |", "|---|---|---|---|---|---|"]
     for (d, rep), g in sorted(by.items()):
         cells = [f"{_f(g.get(k, {}).get('etk_norm_window'), '{:.0f}')} / {_f(g.get(k, {}).get('etk_norm_all'), '{:.0f}')}"
                  for k in ("liggghts", "vigs_cold", "vigs_warm")]
+        cells.append(_f(g.get("vigs_cold", {}).get("etk_early_max_rel_diff"), "{:.1e}"))
         out.append(f"| {d:g} | {rep} | " + " | ".join(cells) + " |")
     if any(r["repeat"] > 0 for r in rows):
         out += ["", "Medians over repeats (wall / CPU):", "",
@@ -232,10 +310,11 @@ def markdown(rows: list[dict], durations) -> str:
                                f"{_f(None if not (lc and med[c][1]) else med[c][1] / lc, '{:.1f}')}")
             out.append(f"| {d:g} | {cell('liggghts')} | {cell('vigs_cold')} | {cell('vigs_warm')} | "
                        f"{ratio('vigs_cold')} | {ratio('vigs_warm')} |")
-    shared = [r for r in rows if r.get("wall_s") and r["cpu_s"] / r["wall_s"] < 0.9 and r["code"] == "liggghts"]
+    shared = [r for r in rows if r.get("wall_s") and r["cpu_s"] / r["wall_s"] < 0.9]
     if shared:
-        out += ["", f"Note: {len(shared)} LIGGGHTS run(s) got under 90 % of a core (CPU/wall): the core was "
-                "shared with other processes, so the wall times are inflated; compare CPU seconds."]
+        out += ["", f"Note: {len(shared)} run(s) got under 90 % of a core (CPU/wall; 'others on the core' is the "
+                "core's busy time spent by other processes meanwhile): their wall times are inflated; "
+                "compare CPU seconds, or rerun on a quiet core."]
     return "\n".join(out)
 
 
@@ -256,6 +335,8 @@ def main(argv=None) -> int:
     ap.add_argument("--repo", default=None, help="checkout to time instead (PYTHONPATH=REPO, `-m vigs_jax`)")
     ap.add_argument("--quiet", action="store_true", help="pass -q to vigs run (default: as a user, no -q)")
     ap.add_argument("--etk-from", type=float, default=0.2, help="start of the E_TK window [s]")
+    ap.add_argument("--early", type=float, default=0.02,
+                    help="span [s] of the sample-by-sample E_TK agreement check (before the trajectories part)")
     ap.add_argument("--timeout", type=float, default=7200.0, help="per process [s]")
     ap.add_argument("--no-warm", action="store_true", help="skip the warm vigs run")
     args = ap.parse_args(argv)
@@ -274,7 +355,7 @@ def main(argv=None) -> int:
     meta = {"machine": cpu_model(), "cpus": os.cpu_count(), "core": args.core, "lmp": str(Path(args.lmp).resolve()),
             "config": args.config, "packing": str(Path(args.packing).resolve()), "scene": facts,
             "vigs_repo": str(Path(args.repo).resolve()) if args.repo else None,
-            "vigs_commit": git_rev(args.repo or REPO), "vigs_python": args.vigs_python,
+            "vigs_source": vigs_source(args, work), "vigs_python": args.vigs_python,
             "etk_norm_J": norm, "etk_from": args.etk_from, "work": str(work),
             "started": time.strftime("%Y-%m-%d %H:%M:%S")}
     rows: list[dict] = []
