@@ -3,19 +3,21 @@
 jax-md sizes and allocates the lists (``neighbors.make_neighbor_fns``: its cell list
 and OrderedSparse format decide the capacities, on the host). The rebuilds inside the
 compiled step, ~30 per 1000 steps on the paper's fluidised bed, are done here instead:
-jax-md's rebuild took 2.6-2.8 ms of a 153 us step's 70 us of list upkeep on this CPU
-(its cell list sorts the spheres, and every pair is tested from both sides), this one
-~1.0 ms for the same pairs (benchmarks/profile_dem.py, BENCHMARKS.md):
+jax-md's rebuild took 2.6-2.8 ms, most of a 153 us step's 70 us of list upkeep on this
+CPU (its cell list sorts the spheres, every pair is tested from both sides, and its
+compaction is a cumsum over all candidates), this one 0.52 ms for the same pairs
+(benchmarks/profile_dem.py, BENCHMARKS.md):
 
 * spheres are binned into cells of at least cutoff + skin with ``capacity`` slots per
   cell by rounds of scatter-min (a sphere takes the lowest free slot of its cell; no
   sort);
 * each sphere looks at its own cell (partners of larger index) and the 13 cells of the
   forward half of its 26 neighbours, so every pair is tested once (half the work of
-  a full-shell search), with the positions gathered cell-row by cell-row;
-* the pairs closer than cutoff + skin are compacted in two levels (a per-sphere count,
-  then each output slot finds its sphere and its rank by binary search), which is
-  cheaper on XLA's CPU backend than one ``nonzero`` over every candidate.
+  a full-shell search);
+* the pairs closer than cutoff + skin are compacted in two levels (a count per
+  candidate column, then each output slot finds its column and, by binary search, its
+  sphere), which is cheaper on XLA's CPU backend than one ``nonzero`` over every
+  candidate.
 
 The result is jax-md's OrderedSparse list (i < j, empty slots = n_total, layer-layer
 pairs left out), tested equal as a set to jax-md's own rebuild and to brute force
@@ -57,7 +59,8 @@ def cell_table(pos, grid: np.ndarray, edge, capacity: int):
         win = jnp.full((ncell + 1,), n, jnp.int32).at[want].min(ids)
         placed = placed | ((win[flat] == ids) & ~placed)
         cols.append(win.at[ncell].set(n))
-    return jnp.stack(cols, axis=1), cell, flat, ~jnp.all(placed)
+    table = jnp.stack(cols, axis=1)
+    return table, cell, flat, ~jnp.all(placed)
 
 
 def pairs_within(pos, n_free: int, cutoff_total: float, grid: np.ndarray, edge: np.ndarray, capacity: int,
@@ -82,23 +85,31 @@ def pairs_within(pos, n_free: int, cutoff_total: float, grid: np.ndarray, edge: 
     cells = jnp.concatenate([flat[:, None], nb_flat], axis=1)               # (N, 14)
     padded = jnp.concatenate([pos, jnp.full((1, 3), 1e6, pos.dtype)])       # empty slots far away
     cand = table[cells].reshape(n, -1)                                      # (N, 14 capacity)
-    cpos = padded[table][cells].reshape(n, -1, 3)                           # row gathers
+    cpos = padded[cand]                                                     # (N, K, 3)
     d2 = jnp.sum((cpos - pos[:, None, :]) ** 2, axis=-1)
     ids = jnp.arange(n, dtype=jnp.int32)[:, None]
     own = (jnp.arange(cand.shape[1]) < capacity)[None, :]
     ok = (cand < n) & jnp.where(own, cand > ids, True) & ((ids < n_free) | (cand < n_free))
     hit = ok & (d2 < jnp.asarray(cutoff_total, pos.dtype) ** 2)
-    # two-level compaction: rank within a sphere's row, then each slot's sphere and rank
-    within = jnp.cumsum(hit, axis=1, dtype=jnp.int32)                       # (N, K)
-    count = within[:, -1]
+    # Two-level compaction by candidate column k (XLA's CPU scans are fast along the major
+    # axis: 79 us against 274 us for a cumsum along the rows, and a nonzero over all
+    # N K candidates cost 700 us): the rank of each hit among column k's, then each
+    # output slot finds its column and, by binary search over the spheres, its row.
+    within = jax.lax.associative_scan(jnp.add, hit.astype(jnp.int32), axis=0)   # (N, K)
+    count = within[-1]
     start = jnp.cumsum(count) - count
     total = start[-1] + count[-1]
     s = jnp.arange(slots, dtype=jnp.int32)
-    row = jnp.clip(jnp.searchsorted(start, s, side="right") - 1, 0, n - 1).astype(jnp.int32)
-    rank = s - start[row]
-    col = jax.vmap(lambda w, q: jnp.searchsorted(w, q + 1))(within[row], rank)
+    col = jnp.clip(jnp.searchsorted(start, s, side="right") - 1, 0, cand.shape[1] - 1).astype(jnp.int32)
+    rank = s - start[col] + 1
+    lo, hi = jnp.zeros((slots,), jnp.int32), jnp.full((slots,), n - 1, jnp.int32)
+    for _ in range(int(np.ceil(np.log2(max(n, 2))))):  # smallest row with within[row, col] >= rank
+        mid = (lo + hi) // 2
+        ge = within[mid, col] >= rank
+        hi, lo = jnp.where(ge, mid, hi), jnp.where(ge, lo, mid + 1)
+    row = lo
     used = s < total
-    j = jnp.where(used, cand[row, jnp.clip(col, 0, cand.shape[1] - 1)], n)
+    j = jnp.where(used, cand[row, col], n)
     a = jnp.where(used, jnp.minimum(row, j), n)
     b = jnp.where(used, jnp.maximum(row, j), n)
     return jnp.stack([a, b]).astype(jnp.int32), total, cell_over, total > slots

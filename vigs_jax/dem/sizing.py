@@ -148,13 +148,17 @@ def allocate(dem, pos, params, vel=None, omega=None) -> State:
     return state.set(counts=jnp.zeros((5,), jnp.int32))
 
 
-def fit(dem, state: State, params, slack: float = 1.6) -> State:
+def fit(dem, state: State, params, slack: float = 2.0) -> State:
     """Shrink the buffers when one holds more than ``slack`` x what the bed needs now.
 
     A settled bed needs far more pairs than a fluidised one; keeping the settled
-    capacity would make every step carry mostly empty slots. New sizes: 1.15 x the
-    need (1.5 x for touching pairs, whose count swings over a cycle) times the
-    capacity multiplier; the cell list is re-sized to what the positions need.
+    capacity would make every step carry mostly empty slots. Every new size is a new
+    program to trace and lower (~1 s on this CPU even when the persistent cache holds
+    it), so the rule shrinks rarely and by a lot: only past ``slack`` = 2x the need,
+    to 1.3 x the need (2.5 x and at least 128 for the touching pairs, whose count
+    swings over a cycle) times the capacity multiplier; the cell list is re-sized to
+    what the positions need. (With 1.6x and 1.15x, a 0.5 s paper_vdgs run met five
+    chunk shapes: three shrinks as the bed fluidised and one touching-slot overflow.)
     """
     if state.pos.ndim != 2:
         return state
@@ -162,8 +166,9 @@ def fit(dem, state: State, params, slack: float = 1.6) -> State:
     have, need = capacities(state), occupancy(dem, state, params)
     margin = Capacities(64, 64, 64, 2)
     if any(h is not None and h > slack * mult * n + m for h, n, m in zip(have, need, margin)):
-        return resize(dem, state, params, Capacities(int(1.15 * need.pairs * mult), int(1.5 * need.active * mult),
-                                                     int(1.15 * need.walls * mult), None))
+        return resize(dem, state, params, Capacities(int(1.3 * need.pairs * mult),
+                                                     max(int(2.5 * need.active * mult), 128),
+                                                     int(1.3 * need.walls * mult), None))
     return state
 
 
