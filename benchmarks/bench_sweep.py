@@ -20,7 +20,7 @@ import subprocess
 import sys
 
 
-def child(devices: int, dry_batches, imm_batches, dry_steps: int, imm_steps: int) -> list[dict]:
+def child(devices: int, dry_batches, imm_batches, dry_steps: int, imm_steps: int, dry_scene: str = "demo") -> list[dict]:
     import vigs_jax  # noqa: F401  (XLA flags)
     from vigs_jax._platform import set_precision
 
@@ -39,14 +39,14 @@ def child(devices: int, dry_batches, imm_batches, dry_steps: int, imm_steps: int
 
     mesh = case_mesh()
     rows = []
-    for name, batches, steps, warm in (("demo", dry_batches, dry_steps, 0.2), ("demo_vigs", imm_batches, imm_steps, 0.05)):
+    for name, batches, steps, warm in ((dry_scene, dry_batches, dry_steps, 0.2), ("demo_vigs", imm_batches, imm_steps, 0.05)):
         if not batches:
             continue
         cfg = config.load(name, {"vibration": {"ramp_cycles": 0.0}} if name == "demo_vigs" else None)
         dem = build(cfg.scene)
         state = simulate(cfg, None, progress=False, duration=warm).state          # a vibrating bed
         p0 = jax.tree_util.tree_map(jnp.asarray, cfg.params)
-        sps = 50 if name == "demo" else 75
+        sps = 75 if name == "demo_vigs" else 50
         fn_steps = (steps // sps) * sps
         for b in batches:
             if b % devices:
@@ -71,20 +71,25 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--json", help="write the rows here")
     ap.add_argument("--quick", action="store_true", help="batches 1, 4 only (smoke test)")
-    ap.add_argument("--child", nargs=5, help=argparse.SUPPRESS)
+    ap.add_argument("--dry-scene", default="demo", help="bundled dry config of the dry rows (e.g. paper_vdgs)")
+    ap.add_argument("--plans", nargs="+", metavar="DEV:DRY:IMM",
+                    help="device count and comma-separated batches, e.g. 1:1: 2:2: (two cases on two devices)")
+    ap.add_argument("--child", nargs=6, help=argparse.SUPPRESS)
     a = ap.parse_args(argv)
     if a.child:
-        dev, dry, imm, ds, is_ = a.child
+        dev, dry, imm, ds, is_, scene = a.child
         parse = lambda s: [int(x) for x in s.split(",") if x]  # noqa: E731
-        child(int(dev), parse(dry), parse(imm), int(ds), int(is_))
+        child(int(dev), parse(dry), parse(imm), int(ds), int(is_), scene)
         return 0
     plans = [(1, "1,4,16,64", "1,4"), (2, "16,64", ""), (4, "16", "4")]
     if a.quick:
         plans = [(1, "1,4", "1")]
+    if a.plans:
+        plans = [tuple(int(x) if i == 0 else x for i, x in enumerate(pl.split(":"))) for pl in a.plans]
     rows = []
     for dev, dry, imm in plans:
         env = dict(os.environ, XLA_FLAGS=f"--xla_force_host_platform_device_count={dev}")
-        r = subprocess.run([sys.executable, __file__, "--child", str(dev), dry, imm, "1000", "300"], env=env,
+        r = subprocess.run([sys.executable, __file__, "--child", str(dev), dry, imm, "1000", "300", a.dry_scene], env=env,
                            capture_output=True, text=True)
         if r.returncode:
             print(r.stderr[-3000:], file=sys.stderr)

@@ -175,7 +175,10 @@ def vigs_etk(h5: Path):
 
 
 def vigs_command(args, config: str, packing: str, duration: float, out: Path) -> tuple[list[str], dict]:
-    env = dict(os.environ)
+    # not the cache that importing vigs_jax in this process pointed jax at (JAX_COMPILATION_CACHE_DIR
+    # is inherited): an older checkout, which ignores VIGS_COMPILE_CACHE, would otherwise run warm
+    env = {k: v for k, v in os.environ.items() if k not in ("JAX_COMPILATION_CACHE_DIR", "JAX_ENABLE_COMPILATION_CACHE",
+                                                           "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS")}
     tail = ["run", config, "--packing", packing, "--duration", repr(duration), "-o", str(out), "--force"]
     if args.quiet:
         tail.append("-q")

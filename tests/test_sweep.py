@@ -125,7 +125,9 @@ def test_failing_case_is_marked_and_others_finish(packing, tmp_path):
     p = jax.tree_util.tree_map(jnp.asarray, cfg.params)
     s0 = _evaluate_batch(dem)(dem.stack([dem.init_state(io.load_packing(cfg.run.packing), p)]),
                               jax.tree_util.tree_map(lambda x: x[None], p))
-    k = _first_stop_step(dem, jax.tree_util.tree_map(lambda x: x[0], s0), p, 4000)
+    # buffers 3x: the reference steps without replays, and the impacts overflow the cell list
+    # (at step 121 with the sweep's sizes; dropped contacts then move its overlap guard)
+    k = _first_stop_step(dem, dem.reallocate(jax.tree_util.tree_map(lambda x: x[0], s0), p, factor=3.0), p, 4000)
     t = float(res["status"][1].split("t = ")[1].split(" s")[0])
     assert abs(t - (k + 1) * 1e-5) <= 1.0001e-5 and abs(t / 5e-4 - round(t / 5e-4)) > 1e-6, (t, k)
     with open_sweep(tmp_path / "f.h5") as f:

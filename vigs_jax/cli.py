@@ -191,9 +191,15 @@ def cmd_natconv(args) -> int:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="vigs", description="Vibration-driven granular beds in JAX.")
+    ap = argparse.ArgumentParser(
+        prog="vigs", description="Vibration-driven granular beds in JAX.",
+        epilog="Compiled programs are kept in jax's persistent compilation cache (default "
+               "~/.cache/vigs_jax/xla, about 4 MB per scene), so a second run of a scene skips its "
+               "compiles: VIGS_COMPILE_CACHE=off turns it off, VIGS_COMPILE_CACHE=DIR moves it.")
     sub = ap.add_subparsers(dest="cmd")
-    r = sub.add_parser("run", help="settle a bed and vibrate it, writing an HDF5 file")
+    r = sub.add_parser("run", help="settle a bed and vibrate it, writing an HDF5 file",
+                       epilog="Compiled programs are cached on disk (VIGS_COMPILE_CACHE: unset = "
+                              "~/.cache/vigs_jax/xla, 'off' = no cache, or a folder).")
     r.add_argument("config", nargs="?", default=None, help="YAML file or bundled name (default: demo)")
     r.add_argument("-o", "--output", help="output file or folder (default: ./<config>.h5)")
     r.add_argument("--duration", type=float, help="override time.duration [s]")

@@ -100,8 +100,8 @@ def resize(dem, state: State, params, caps: Capacities) -> State:
     allpos = _box_positions(dem, state.pos, state.phase, params)
     new = dem.nbr_fns.allocate(allpos)  # jax-md sizes the list: occupancy x capacity_multiplier
     cells = new.cell_list_capacity
-    if cells is not None:
-        cells = max(cells, caps.cells or 0)
+    if cells is not None:  # a static field of the list: every new value is a new program
+        cells = _round_up(max(cells, caps.cells or 0), 2)
     new = with_capacity(new, max(caps.pairs, new.idx.shape[1]), cells, dem.spec.n_total)
     cap = new.idx.shape[1]
     hist = _remap(state.nbr.idx, new.idx, dem.spec.n_total, pair_history(state))
@@ -156,9 +156,11 @@ def fit(dem, state: State, params, slack: float = 2.0) -> State:
     program to trace and lower (~1 s on this CPU even when the persistent cache holds
     it), so the rule shrinks rarely and by a lot: only past ``slack`` = 2x the need,
     to 1.3 x the need (2.5 x and at least 128 for the touching pairs, whose count
-    swings over a cycle) times the capacity multiplier; the cell list is re-sized to
-    what the positions need. (With 1.6x and 1.15x, a 0.5 s paper_vdgs run met five
-    chunk shapes: three shrinks as the bed fluidised and one touching-slot overflow.)
+    swings over a cycle) times the capacity multiplier; the cell capacity (a static
+    field: a new value is a new program even at equal array shapes) is kept. (With
+    1.6x and 1.15x and the cell list re-sized to the positions, a 0.5 s paper_vdgs run
+    met six chunk programs: three shrinks as the bed fluidised, a touching-slot
+    overflow and a cell capacity that moved by one.)
     """
     if state.pos.ndim != 2:
         return state
@@ -168,7 +170,7 @@ def fit(dem, state: State, params, slack: float = 2.0) -> State:
     if any(h is not None and h > slack * mult * n + m for h, n, m in zip(have, need, margin)):
         return resize(dem, state, params, Capacities(int(1.3 * need.pairs * mult),
                                                      max(int(2.5 * need.active * mult), 128),
-                                                     int(1.3 * need.walls * mult), None))
+                                                     int(1.3 * need.walls * mult), have.cells))
     return state
 
 
