@@ -132,3 +132,16 @@ def test_gpu_batched_rebuild_matches_members(monkeypatch):
     np.testing.assert_allclose(np.asarray(out["gpu"].pos), np.asarray(out["cpu"].pos), atol=1e-10, rtol=0)
     for b, s in enumerate(single):
         np.testing.assert_allclose(np.asarray(out["cpu"].pos[b]), np.asarray(s.pos), atol=1e-10, rtol=0)
+
+
+def test_sweeps_get_a_cpu_device_per_core():
+    """`vigs sweep` asks for one CPU device per core (its cases' shards then run in parallel),
+    unless XLA_FLAGS names a device count."""
+    code = ("import os, vigs_jax; from vigs_jax._platform import use_every_core\n"
+            "n = use_every_core(); import jax; print(n, jax.device_count(), len(os.sched_getaffinity(0)))")
+    r = _py(code, JAX_PLATFORMS="cpu")
+    assert r.returncode == 0, r.stderr[-2000:]
+    n, devices, cores = (None if w == "None" else int(w) for w in r.stdout.split())
+    assert devices == (cores if cores > 1 else 1) and n == (cores if cores > 1 else None)
+    r = _py(code, JAX_PLATFORMS="cpu", XLA_FLAGS="--xla_force_host_platform_device_count=3")
+    assert r.returncode == 0 and r.stdout.split()[:2] == ["None", "3"], r.stderr[-2000:]

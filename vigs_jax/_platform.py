@@ -91,6 +91,22 @@ def configure_xla() -> bool:
     return True
 
 
+def use_every_core() -> int | None:
+    """On the CPU backend, one XLA device per core (``vigs sweep`` shards its cases over
+    the devices, and XLA runs each device's program on a thread of its own: on this
+    2-core machine two cases on two devices ran at 2.02x the throughput of one case,
+    BENCHMARKS.md). Applied only before jax starts its backends and when XLA_FLAGS
+    names no device count; returns the count set, or None."""
+    flags = os.environ.get("XLA_FLAGS", "")
+    if "xla_force_host_platform_device_count" in flags or planned_backend() != "cpu" or _backends_started():
+        return None
+    n = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    if n < 2:
+        return None
+    os.environ["XLA_FLAGS"] = (flags + f" --xla_force_host_platform_device_count={n}").strip()
+    return n
+
+
 # ---- persistent compilation cache ----------------------------------------------------------
 
 def cache_dir() -> str | None:

@@ -89,9 +89,11 @@ def cmd_run(args) -> int:
 
 
 def cmd_sweep(args) -> int:
+    from ._platform import set_precision, use_every_core
+
+    use_every_core()  # CPU: a device per core, so that the cases' shards run in parallel
     import jax
 
-    from ._platform import set_precision
     from .sweep import load_sweep, run_sweep
 
     sw = load_sweep(args.sweep)
