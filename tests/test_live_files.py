@@ -235,7 +235,10 @@ w, _ = _writer({path!r})
 _write_initial(w)
 obs = _observer(w)
 print("ready", flush=True)
-for i in range({n}):
+import os
+for i in range({n}):  # until the reader has seen enough (its stop file), or n chunks
+    if os.path.exists({path!r} + ".stop"):
+        break
     obs.on_chunk(_chunk(i), i * K * SNAP_DT)
     time.sleep(0.05)
 w.close()
@@ -261,7 +264,9 @@ def test_readers_poll_a_file_written_back_to_back(tmp_path):
     w.close()
     with contextlib.redirect_stdout(io.StringIO()):
         assert main(["info", w.path]) == 0 and main(["summary", w.path]) == 0
-    p = subprocess.Popen([sys.executable, "-c", WRITE.format(tests=os.path.dirname(__file__), path=str(path), n=60)],
+    # the writer goes on until this reader has what it needs (a slow reader on a loaded CI
+    # machine saw only 3 distinct chunks of 60 written at a fixed pace), at most 1200 chunks
+    p = subprocess.Popen([sys.executable, "-c", WRITE.format(tests=os.path.dirname(__file__), path=str(path), n=1200)],
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=_env())
     seen, plain, overlapped = [], 0, 0
     try:
@@ -289,6 +294,8 @@ def test_readers_poll_a_file_written_back_to_back(tmp_path):
                 plain += 1
             else:
                 overlapped += 1
+            if len(seen) >= 12 and len(set(seen)) >= 6 and plain >= 6:
+                open(str(path) + ".stop", "w").close()
     finally:
         if p.poll() is None:
             p.kill()

@@ -118,6 +118,8 @@ def pairs_within(pos, n_free: int, cutoff_total: float, grid: np.ndarray, edge: 
 def rebuild(spec, nbr, pos):
     """A rebuilt jax-md NeighborList ``nbr`` at ``pos`` (N, 3) [m] (to_box positions):
     new pairs, reference positions, overflow bits set on its error; capacities unchanged."""
+    if nbr.idx.shape[1] == 0:  # an empty list (a lone sphere): only the reference moves
+        return nbr.set(reference_position=pos)
     grid = grid_shape(spec)
     edge = np.asarray(spec.box, np.float64) / grid
     cap = int(nbr.cell_list_capacity)

@@ -114,6 +114,8 @@ def remap_active(old_idx, active, new_idx, n_total: int, arrays):
     leaves the history of non-touching slots zero (forces.pair_forces), so the
     result equals :func:`remap_history`'s (tested)."""
     cap = old_idx.shape[1]
+    if cap == 0:  # an empty list (a lone sphere): nothing to carry
+        return jax.tree_util.tree_map(lambda a: jnp.zeros((new_idx.shape[1],) + a.shape[1:], a.dtype), arrays)
     on = active < cap
     slot = jnp.where(on, active, 0)
     k_old = jnp.where(on, pair_keys(old_idx[:, slot], n_total), jnp.iinfo(jnp.int32).max)
