@@ -233,3 +233,14 @@ def test_remap_of_touching_slots_equals_the_full_remap():
     act = nb.remap_active(s.nbr.idx, s.pair_active, new_idx, dem.spec.n_total, hist)
     for a, b in zip(jax.tree_util.tree_leaves(full), jax.tree_util.tree_leaves(act)):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+
+
+def test_first_true_equals_nonzero():
+    """The touching-slot compaction (cells.first_true) is jnp.nonzero with a size and a fill."""
+    from vigs_jax.dem import cells
+
+    rng = np.random.default_rng(2)
+    for n, p, size in ((2944, 0.06, 192), (2944, 0.5, 192), (1000, 0.3, 512), (7, 0.5, 3), (64, 0.0, 8), (65, 1.0, 70)):
+        m = jnp.asarray(rng.random(n) < p)
+        want = np.asarray(jnp.nonzero(m, size=size, fill_value=n)[0])
+        np.testing.assert_array_equal(np.asarray(cells.first_true(m, size, n)), want)

@@ -37,6 +37,25 @@ from jax_md.partition import PartitionErrorCode as PEC
 _FORWARD = np.array([o for o in itertools.product((-1, 0, 1), repeat=3) if o > (0, 0, 0)], np.int32)
 
 
+def first_true(mask, size: int, fill: int):
+    """``jnp.nonzero(mask, size=size, fill_value=fill)[0]`` for a 1-D mask, cheaper on
+    XLA's CPU backend: the running count in blocks of 64 (an associative scan along
+    the major axis, then the blocks' offsets), then each output slot's index by binary
+    search. (size,) int32; tested equal to ``nonzero``."""
+    n = mask.shape[0]
+    if n == 0:
+        return jnp.full((size,), fill, jnp.int32)
+    w = 64
+    rows = -(-n // w)
+    x = jnp.pad(mask.astype(jnp.int32), (0, rows * w - n)).reshape(w, rows)   # block b holds b*rows ..
+    within = jax.lax.associative_scan(jnp.add, x.T, axis=0)                    # (rows, w)
+    tot = within[-1]
+    count = (within + (jnp.cumsum(tot) - tot)[None, :]).T.reshape(-1)[:n]      # inclusive, in index order
+    k = jnp.arange(size, dtype=jnp.int32)
+    pos = jnp.searchsorted(count, k + 1, side="left").astype(jnp.int32)
+    return jnp.where(k < count[-1], pos, fill)
+
+
 def grid_shape(spec) -> np.ndarray:
     """(3,) cells per axis: as many as fit with an edge of at least cutoff + skin."""
     return np.maximum(np.floor(np.asarray(spec.box) / (spec.cutoff + spec.skin)).astype(np.int64), 1)

@@ -14,6 +14,7 @@ from jax_md.partition import PartitionErrorCode as PEC
 
 from ..errors import Error
 from . import walls
+from .cells import first_true
 from .contact import contact_forces, elastic_energy, material
 from .layer import all_motion, all_positions
 from .state import State, sphere_mass
@@ -81,7 +82,7 @@ def pair_forces(dem, state: State, params) -> PairOut:
     touch = delta > 0
     # Compact the touching slots (K of C) and run the contact law on those only.
     k = state.pair_active.shape[0]
-    (act,) = jnp.nonzero(touch, size=k, fill_value=cap)
+    act = first_true(touch, k, cap)  # jnp.nonzero's result, cheaper on CPU (cells.py)
     act = act.astype(jnp.int32)
     on = act < cap
     sl = jnp.where(on, act, 0)
