@@ -19,7 +19,6 @@ Precision (x64) is not touched here at import: it is chosen once at the entry po
 """
 from __future__ import annotations
 
-import functools
 import os
 import sys
 from typing import NamedTuple
@@ -162,7 +161,7 @@ class Choices(NamedTuple):
 
     backend: str
     #: DEM batch: rebuild only the members whose skin test fired, one after another
-    #: ("members": CPU, where a rebuild is ~1.5 ms of serial work), or every member's
+    #: ("members": CPU, where a rebuild is ~0.5 ms of serial work), or every member's
     #: list at once, vmapped, whenever any member needs it ("all": GPU, where B small
     #: rebuilds in sequence are B launches of under-filled kernels and one vmapped
     #: rebuild costs about what one does)
@@ -189,11 +188,6 @@ _GPU = Choices("gpu", batched_rebuild="all", fit_every=20, max_abs_bits=False, a
                vwgi_two_programs=False)
 
 
-@functools.lru_cache(maxsize=None)
-def _choices_for(backend: str) -> Choices:
-    return _CPU if backend == "cpu" else _GPU._replace(backend=backend)
-
-
 def choices(backend: str | None = None) -> Choices:
     """The backend-dependent choices for ``backend`` (default ``jax.default_backend()``).
 
@@ -208,7 +202,7 @@ def choices(backend: str | None = None) -> Choices:
         import jax
 
         backend = jax.default_backend()
-    return _choices_for(backend)
+    return _CPU if backend == "cpu" else _GPU._replace(backend=backend)
 
 
 def set_precision(dtype: str) -> None:

@@ -90,13 +90,18 @@ def remap_history(old_idx, new_idx, n_total: int, arrays):
     Returns:
       the same pytree with leading size C_new; pairs new to the list get zeros.
     """
-    k_old = pair_keys(old_idx, n_total)
+    return _carry(pair_keys(old_idx, n_total), None, new_idx, n_total, arrays)
+
+
+def _carry(k_old, slot, new_idx, n_total: int, arrays):
+    """The rows ``slot[m]`` (m itself when ``slot`` is None) of ``arrays`` moved to the
+    slots of ``new_idx`` whose pair key is ``k_old[m]``; zeros where no key matches."""
     order = jnp.argsort(k_old)
     k_sorted = k_old[order]
     k_new = pair_keys(new_idx, n_total)
     pos = jnp.clip(jnp.searchsorted(k_sorted, k_new), 0, k_old.shape[0] - 1)
     found = (k_sorted[pos] == k_new) & (new_idx[0] < n_total)
-    src = order[pos]
+    src = order[pos] if slot is None else slot[order[pos]]
 
     def take(a):
         got = a[src]
@@ -119,19 +124,7 @@ def remap_active(old_idx, active, new_idx, n_total: int, arrays):
     on = active < cap
     slot = jnp.where(on, active, 0)
     k_old = jnp.where(on, pair_keys(old_idx[:, slot], n_total), jnp.iinfo(jnp.int32).max)
-    order = jnp.argsort(k_old)
-    k_sorted = k_old[order]
-    k_new = pair_keys(new_idx, n_total)
-    pos = jnp.clip(jnp.searchsorted(k_sorted, k_new), 0, k_old.shape[0] - 1)
-    found = (k_sorted[pos] == k_new) & (new_idx[0] < n_total)
-    src = slot[order[pos]]
-
-    def take(a):
-        got = a[src]
-        mask = found.reshape(found.shape + (1,) * (a.ndim - 1))
-        return jnp.where(mask, got, jnp.zeros_like(got))
-
-    return jax.tree_util.tree_map(take, arrays)
+    return _carry(k_old, slot, new_idx, n_total, arrays)
 
 
 def force_rebuild(spec: ListSpec, nbr_fns, nbr, pos, history):

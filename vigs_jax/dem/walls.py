@@ -51,7 +51,7 @@ def geometry(pos, rows, radius, cyl_radius, cyl_height):
     return jnp.where(valid, delta, -1.0), en, jnp.where(valid, i, n), wall
 
 
-_gaps_jit = jax.jit(lambda pos, r, cr, ch: gaps(pos, r, cr, ch), static_argnums=(1, 2, 3))
+_gaps_jit = jax.jit(gaps, static_argnums=(1, 2, 3))  # host-side: one program, not eager operations
 
 
 def initial_capacity(pos, radius, cyl_radius, cyl_height, skin, multiplier: float) -> int:
