@@ -10,6 +10,8 @@ import math
 import os
 import subprocess
 
+import pytest
+
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 # figures that may be zero (batch 0 = the single scene, counts, the CPU bed's settling) or null (no chunk on CPU)
@@ -49,6 +51,7 @@ def test_plans_have_the_same_keys():
     assert set(dc.PLANS["gpu"]["reserve_s"]) == set(dc.ORDER) == set(dc.CHILD)
 
 
+@pytest.mark.slow  # ~170 s; run before any GPU session (benchmarks/device_check.sh)
 def test_cpu_dry_run(tmp_path):
     dc = _script()
     out = tmp_path / "out"

@@ -183,7 +183,8 @@ def test_amplitude_ramp_is_smooth_and_consistent():
     np.testing.assert_allclose(y[late], 0.004 * np.sin(2 * np.pi * 50 * t[late]), atol=1e-12)
 
 
-@pytest.mark.parametrize("start, k", [(7, 25), (7, 3), (0, 30)])
+@pytest.mark.parametrize("start, k", [pytest.param(7, 25, marks=pytest.mark.slow), (7, 3),
+                                      pytest.param(0, 30, marks=pytest.mark.slow)])  # CI time: 82 s, 51 s
 def test_block_of_steps_equals_step_by_step(immersed, start, k):
     """advance (one coupling test per block) = k calls of step (a cond per
     step), from an unaligned start: the same spheres and fluid to round-off (XLA

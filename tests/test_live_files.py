@@ -103,6 +103,7 @@ def _rows_ok(f, cases, t_done):
             assert np.isnan(vc[t > t_done + 1e-12]).all(), (name, c, t_done)
 
 
+@pytest.mark.slow  # 80 s; test_write_failures and the run's live-file tests stay
 def test_sweep_and_natconv_survive_file_size_limits_and_injected_errors(tmp_path):
     from vigs_jax import natconv
     from vigs_jax.outputs import open_sweep

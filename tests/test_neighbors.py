@@ -3,6 +3,7 @@ across rebuilds by partner identity, overflow replay."""
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 
 from helpers import dem_for, setup, tiny_config, trajectory
 from vigs_jax import config
@@ -176,6 +177,7 @@ def test_list_stays_exact_between_rebuilds():
     assert checked > 200
 
 
+@pytest.mark.slow  # 62 s; test_sweep's batch overflow test stays in CI
 def test_batched_overflow_reallocates_every_member():
     cfg, dem, p, s = _converging_column()
     pb = jax.tree_util.tree_map(lambda x: jnp.stack([x, x]), p)
@@ -240,7 +242,8 @@ def test_first_true_equals_nonzero():
     from vigs_jax.dem import cells
 
     rng = np.random.default_rng(2)
-    for n, p, size in ((2944, 0.06, 192), (2944, 0.5, 192), (1000, 0.3, 512), (7, 0.5, 3), (64, 0.0, 8), (65, 1.0, 70)):
+    # one compile per shape: the production shape, a tiny one, an all-false and an all-true mask
+    for n, p, size in ((2944, 0.06, 192), (7, 0.5, 3), (64, 0.0, 8), (65, 1.0, 70)):
         m = jnp.asarray(rng.random(n) < p)
         want = np.asarray(jnp.nonzero(m, size=size, fill_value=n)[0])
         np.testing.assert_array_equal(np.asarray(cells.first_true(m, size, n)), want)

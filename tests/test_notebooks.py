@@ -32,12 +32,14 @@ def _execute(name: str, tmp_path, monkeypatch, **env):
     return nb, work
 
 
+@pytest.mark.slow  # 115 s; the quickstart notebook runs in CI
 def test_paper_figures_notebook_executes(tmp_path, monkeypatch):
     nb, work = _execute(NB.name, tmp_path, monkeypatch, JAX_ENABLE_X64="0")
     figs = sorted(p.name for p in (work / "nb_figures").glob("*.png"))
     assert "fig17_fields.png" in figs and "fig05_etk.png" in figs and len(figs) == 15
 
 
+@pytest.mark.slow  # 80 s; sweeps and gradients are tested in test_sweep / test_sensitivity
 def test_sweeps_and_gradients_notebook_executes(tmp_path, monkeypatch):
     """A 2 x 2 amplitude x frequency sweep and one gradient checked against finite differences."""
     import json

@@ -124,7 +124,8 @@ def test_gpu_batched_rebuild_matches_members(monkeypatch):
         monkeypatch.setenv("VIGS_BACKEND_CHOICES", mode)
         run = jax.jit(lambda s, p: dem.advance_batched(s, p, steps))  # traced anew: reads the choice
         out[mode] = run(batch, bparams)
-    single = [jax.jit(lambda s, p: dem.advance(s, p, steps))(s, params) for s in states]
+    one = jax.jit(lambda s, p: dem.advance(s, p, steps))  # one compile for the three members
+    single = [one(s, params) for s in states]
     assert int(np.max(np.asarray(out["gpu"].error))) == 0 and int(np.max(np.asarray(out["cpu"].error))) == 0
     moved = np.max(np.abs(np.asarray(out["cpu"].pos) - np.asarray(batch.pos)))
     assert moved > 0.005  # the spheres moved (and the lists were rebuilt) over the run

@@ -39,7 +39,7 @@ def dry_bed():
     return setup(c, pos, capacity_factor=3.0)
 
 
-@pytest.mark.parametrize("observable", ["etk", "com_height"])
+@pytest.mark.parametrize("observable", ["etk", pytest.param("com_height", marks=pytest.mark.slow)])  # CI time: 65 s
 def test_dry_reverse_forward_and_fd_agree(dry_bed, observable):
     cfg, dem, p, s = dry_bed
     n = 1500                               # 15 ms: spheres fall onto the moving layer and collide
@@ -54,6 +54,7 @@ def test_dry_reverse_forward_and_fd_agree(dry_bed, observable):
         assert all(abs(rev.grad[k]) > 0 for k in DRY_WRT)
 
 
+@pytest.mark.slow  # 120 s; the immersed step's gradient path
 def test_immersed_fluid_density_and_amplitude(tmp_path):
     d = {"scene": {"particles": {"count": 30}, "container": {"radius": 0.025, "height": 0.1},
                    "wall": {"enabled": True, "height": 0.02}},
@@ -73,6 +74,7 @@ def test_immersed_fluid_density_and_amplitude(tmp_path):
         assert rev.grad[k] == pytest.approx(fd[k], rel=0.01), (k, rev.grad[k], fd[k])
 
 
+@pytest.mark.slow  # 60 s
 def test_ensemble_is_the_mean_of_members(dry_bed):
     cfg, dem, p, s = dry_bed
     rng = np.random.default_rng(0)

@@ -55,6 +55,7 @@ def _bouncer():
     return setup(c, [[xz[0], 0.02 + h + 0.002, xz[1]]], capacity_factor=2.0)
 
 
+@pytest.mark.slow  # 49 s; test_sensitivity's dry FD agreement stays
 def test_grad_matches_finite_differences():
     cfg, dem, p, s = _bouncer()
     n_steps = 6000           # 0.06 s: the sphere falls into a hollow and bounces off 3 layer spheres
