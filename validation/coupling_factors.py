@@ -64,6 +64,11 @@ POINTS = {
     "end_c15_sub3": {"fluid": {"force_timing": "end", "substeps": 3}},
     "cons_c5_dt5e-6": {"fluid": {"ib_forcing": "consistent", "coupling_interval": 5}, "time": {"dt": 5e-6}},
 }
+# the implicit correction (fluid/ib_implicit.py) with the advection sub-cycled 4x (its layer jets reach
+# CFL ~3 at Table I's step, layer_pumping.py), the guard at the schema's limit
+_IMP = {"ib_forcing": "implicit", "advection_substeps": 4, "max_cfl": 5.0}
+POINTS.update({"imp_c15": {"fluid": dict(_IMP)}, "imp_c5": {"fluid": {**_IMP, "coupling_interval": 5}},
+               "imp_c5_dt5e-6": {"fluid": {**_IMP, "coupling_interval": 5}, "time": {"dt": 5e-6}}})
 CONSISTENT_REF = "cons_c5_dt5e-6"
 NOISE = ("c15", "c5", "cons_c15", "cons_c5")
 
@@ -116,7 +121,8 @@ def family(outdir, cpd, rows, only=None, scene="demo_vigs", noise=None):
     ref_name = "c5_dt5e-6" if "c5_dt5e-6" in recs else ("c5" if "c5" in recs else next(iter(recs)))
     for name, r in recs.items():
         against = name[:-6] if name.endswith("_noise") else (
-            CONSISTENT_REF if name.startswith("cons") and CONSISTENT_REF in recs else ref_name)
+            CONSISTENT_REF if name.startswith("cons") and CONSISTENT_REF in recs else
+            "imp_c5_dt5e-6" if name.startswith("imp") and "imp_c5_dt5e-6" in recs else ref_name)
         err = _errors(r["path"], recs[against]["path"], 0.1, 0.3)
         cmax, cfrac = _cfl(r["path"])
         row = {"grid": f"d/{cpd}", "point": name, "against": against, "wall_s": r["vibrating_wall_s"],
@@ -130,6 +136,8 @@ def family(outdir, cpd, rows, only=None, scene="demo_vigs", noise=None):
 WHAT = {
     "c15": "Table I: 15 DEM steps per fluid step, cfdemSolverIB blend, 1 pass",
     "c5": "dt_f = 5e-5 s", "c5_dt5e-6": "dt_f = 2.5e-5 s (DEM dt 5e-6 s)",
+    "imp_c15": "implicit IB correction solved with the pressure (10 PCG iterations), advection sub-cycled 4x",
+    "imp_c5": "imp_c15 at dt_f = 5e-5 s", "imp_c5_dt5e-6": "imp_c15 at dt_f = 2.5e-5 s (DEM dt 5e-6 s)",
     "c15_sub3": "fluid in 3 sub-steps per interval (fluid time error removed, coupling lag kept)",
     "c15_ib2": "2 correction + projection passes (blend applied twice)",
     "c15_adv3": "advection sub-cycled 3x (advective cap 0.5 -> 1.5)",

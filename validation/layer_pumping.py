@@ -33,6 +33,9 @@ for _n in (2, 3, 6, 8):  # correction + projection passes (multi-direct forcing)
     for _k in ("c15", "c5", "c5_dt5e-6", "cons_c15", "cons_c5", "cons_c5_dt5e-6", "cons_c5_dt2.5e-6"):
         _o = POINTS[_k]
         POINTS[f"ib{_n}_{_k}"] = {**_o, "fluid": {**_o.get("fluid", {}), "ib_iterations": _n}}
+for _k in ("cons_c15", "cons_c5", "cons_c5_dt5e-6"):  # the implicit correction (fluid/ib_implicit.py)
+    _o = POINTS[_k]
+    POINTS[_k.replace("cons", "imp")] = {**_o, "fluid": {**_o.get("fluid", {}), "ib_forcing": "implicit"}}
 for _k in list(POINTS):  # the advection sub-cycled 4x (the TVD cap at CFL 2 instead of 0.5)
     _o = POINTS[_k]
     POINTS[f"adv4_{_k}"] = {**_o, "fluid": {**_o.get("fluid", {}), "advection_substeps": 4}}

@@ -146,7 +146,7 @@ def check_insertion(cfg) -> None:
 
 
 # the immersed-boundary blends (fluid/ib_step.py); the last two are diagnostics
-FORCINGS = ("cfdem", "consistent", "cfdem_full", "consistent_body")
+FORCINGS = ("cfdem", "consistent", "implicit", "cfdem_full", "consistent_body")
 
 
 def validate_fluid(s: Sections) -> None:
@@ -161,6 +161,13 @@ def validate_fluid(s: Sections) -> None:
              "one of " + ", ".join(repr(f) for f in FORCINGS) + " (docs/ib_time_consistency.md)")
     _require(0.001 <= fl.ib_sigma_ref <= 1.0, "fluid.ib_sigma_ref", fl.ib_sigma_ref,
              "in [0.001, 1] (calibrated: 0.035, docs/ib_time_consistency.md)")
+    _require(1 <= fl.ib_solver_iterations <= 100, "fluid.ib_solver_iterations", fl.ib_solver_iterations,
+             "in [1, 100] (PCG iterations of ib_forcing 'implicit')")
+    if fl.ib_forcing == "implicit":
+        _require(fl.ib_iterations == 1, "fluid.ib_iterations", fl.ib_iterations,
+                 "1 with ib_forcing 'implicit' (it solves the correction with the pressure in one pass)")
+        _require(not fl.ddt_voidfraction, "fluid.ddt_voidfraction", fl.ddt_voidfraction,
+                 "false with ib_forcing 'implicit'")
     _require(fl.force_timing in ("start", "end"), "fluid.force_timing", fl.force_timing,
              "'start' (cfdemSolverIB) or 'end' (fluid/ib_step.py)")
     _require(1 <= fl.advection_substeps <= 16, "fluid.advection_substeps", fl.advection_substeps, "in [1, 16]")

@@ -148,7 +148,10 @@ class Fluid:
     and their force the mean over the substeps (1 = cfdemSolverIB); ib_forcing:
     "cfdem" (cfdemSolverIB's blend, once per step: inconsistent in time) or
     "consistent" (the same blend as a relaxation in physical time, calibrated by
-    ib_sigma_ref; fluid/ib.py correct_velocity_consistent); advection_substeps:
+    ib_sigma_ref; fluid/ib.py correct_velocity_consistent) or "implicit" (that
+    relaxation's rate as an implicit penalisation solved with the pressure, by
+    ib_solver_iterations preconditioned CG iterations; fluid/ib_implicit.py);
+    advection_substeps:
     the advective update sub-cycled n times per fluid step (fluid/navier_stokes.py
     predictor); force_timing: "start" (cfdemSolverIB: the force held over an
     interval is the previous fluid step's) or "end" (the force of the fluid step
@@ -167,6 +170,7 @@ class Fluid:
     substeps: int = 1
     ib_forcing: str = "cfdem"
     ib_sigma_ref: float = 0.035
+    ib_solver_iterations: int = 10
     advection_substeps: int = 1
     force_timing: str = "start"
     max_cfl: float = 1.0

@@ -73,7 +73,8 @@ class FluidScene:
       ddt_voidfraction: include d(alpha)/dt in the second projection (CFDEM).
       ib_iterations: velocity-correction + projection passes per fluid step.
       substeps: fluid steps per coupling interval.
-      ib_forcing, ib_sigma_ref: the immersed-boundary blend (fluid/ib_step.py).
+      ib_forcing, ib_sigma_ref, ib_solver_iterations: the immersed-boundary correction
+        (fluid/ib_step.py; the last: PCG iterations of "implicit").
       advection_substeps: sub-cycles of the advective update per fluid step.
       force_timing: "start" or "end" (fluid/ib_step.py ib_fluid_step).
       max_cfl: CFL guard.
@@ -89,6 +90,7 @@ class FluidScene:
     substeps: int = 1
     ib_forcing: str = "cfdem"
     ib_sigma_ref: float = 0.035
+    ib_solver_iterations: int = 10
     advection_substeps: int = 1
     force_timing: str = "start"
 

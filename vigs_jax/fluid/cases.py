@@ -78,8 +78,15 @@ def poiseuille(radius_cells: int = 60, visc_number: float = 0.16, time_visc: flo
             "profile_rms_error": float(np.sqrt(np.mean((v[inside] - exact_c[inside]) ** 2)))}
 
 
+def _passes(forcing: str, iterations: int) -> int:
+    """Correction passes: ``iterations``, or 1 for "implicit" (its one pass is solved with
+    the pressure; ``solver_iterations`` are its PCG iterations)."""
+    return 1 if forcing == "implicit" else iterations
+
+
 def periodic_array(phi: float = 0.064, cells: int = 16, visc_number: float = 0.16, time_visc: float = 0.6,
-                   iterations: int = 3, dtype=jnp.float64, forcing: str = "cfdem", sigma_ref: float = ib.SIGMA_REF):
+                   iterations: int = 3, dtype=jnp.float64, forcing: str = "cfdem", sigma_ref: float = ib.SIGMA_REF,
+                   solver_iterations: int = 10):
     """Stokes flow through a simple cubic array (one fixed sphere in a periodic cube).
 
     Box L = ``cells`` dx, sphere radius from phi; body force G along x, Re << 1.
@@ -100,8 +107,8 @@ def periodic_array(phi: float = 0.064, cells: int = 16, visc_number: float = 0.1
     steps = int(round(time_visc / (visc_number * dx**2)))
 
     def body_fn(hh, _):
-        return ib_fluid_step(grid, hh, x, x, x, a, rho, nu, dt, body=body, iterations=iterations,
-                             forcing=forcing, sigma_ref=sigma_ref), None
+        return ib_fluid_step(grid, hh, x, x, x, a, rho, nu, dt, body=body, iterations=_passes(forcing, iterations),
+                             forcing=forcing, sigma_ref=sigma_ref, solver_iterations=solver_iterations), None
 
     h, _ = jax.jit(lambda hh: jax.lax.scan(body_fn, hh, None, length=steps))(h)
     u_mean = float(jnp.mean(h.u[0]))  # superficial velocity (volume average over the cell)
@@ -119,7 +126,8 @@ def periodic_array(phi: float = 0.064, cells: int = 16, visc_number: float = 0.1
 
 def settling_sphere(case: str = "E4", d_cells: float = 8.0, t_end: float = 1.2, cfl: float = 0.3,
                     substeps: int = 10, iterations: int = 3, dtype=jnp.float64, dt: float | None = None,
-                    forcing: str = "cfdem", sigma_ref: float = ib.SIGMA_REF, advection_substeps: int = 1):
+                    forcing: str = "cfdem", sigma_ref: float = ib.SIGMA_REF, advection_substeps: int = 1,
+                    solver_iterations: int = 10):
     """ten Cate et al. (2002): a sphere released from rest settles in a closed box.
 
     The sphere (d = 15 mm, 1120 kg/m^3) starts with its centre 120 mm above the
@@ -155,8 +163,9 @@ def settling_sphere(case: str = "E4", d_cells: float = 8.0, t_end: float = 1.2, 
             v = v + (dt / substeps) * f / m
             x = x + (dt / substeps) * v
         x = jnp.where(x[:, 1:2] > 0.6 * d, x, x.at[:, 1].set(0.6 * d))  # stop short of the bottom
-        hh = ib_fluid_step(grid, hh, x, v, z, r, rho_f, nu, dt, iterations=iterations, forcing=forcing,
-                           sigma_ref=sigma_ref, advection_substeps=advection_substeps)
+        hh = ib_fluid_step(grid, hh, x, v, z, r, rho_f, nu, dt, iterations=_passes(forcing, iterations),
+                           forcing=forcing, sigma_ref=sigma_ref, advection_substeps=advection_substeps,
+                           solver_iterations=solver_iterations)
         return (hh, x, v), (x[0, 1], v[0, 1])
 
     (_, _, _), (ys, vs) = jax.jit(lambda c: jax.lax.scan(body_fn, c, None, length=steps))((h, x0, z))

@@ -30,8 +30,8 @@ import jax
 import jax.numpy as jnp
 from jax_md import dataclasses
 
-from . import ib, navier_stokes
-from .grid import Grid, max_abs, padded_velocity
+from . import ib, ib_implicit, navier_stokes
+from .grid import Grid, gradient, max_abs, padded_velocity
 from .pressure import poisson_solver, project
 
 
@@ -88,7 +88,7 @@ def geometry(grid: Grid, x, v, w, radius: float, s_wall) -> Geometry:
 def ib_fluid_step(grid: Grid, h: Hydro, x, v, w, radius: float, rho, nu, dt, n_force=None, body=None,
                   ddt_voidfraction: bool = False, iterations: int = 1, forcing: str = "cfdem",
                   sigma_ref: float = ib.SIGMA_REF, advection_substeps: int = 1, geom: Geometry | None = None,
-                  force_timing: str = "start") -> Hydro:
+                  force_timing: str = "start", solver_iterations: int = 10) -> Hydro:
     """One fluid step with immersed spheres (steps 1-5 of the module docstring).
 
     Args:
@@ -111,6 +111,8 @@ def ib_fluid_step(grid: Grid, h: Hydro, x, v, w, radius: float, rho, nu, dt, n_f
         "end" (from the fields this step leaves, which answer the motion ``v``, ``w``
         given now: one fluid step less lag in the held force; measured on the demo
         bed and a wall rebound: no gain, docs/coupling_factors.md).
+        "implicit" (:mod:`~vigs_jax.fluid.ib_implicit`: the correction as an implicit
+        penalisation solved with the pressure, ``solver_iterations`` PCG iterations; one pass).
       iterations: correction + projection passes (multi-direct forcing, Luo et al.
         2007). One pass (cfdemSolverIB, the default) leaves the projection's leak
         through the spheres: at d/dx = 8 the force on a sphere of a simple cubic
@@ -124,6 +126,10 @@ def ib_fluid_step(grid: Grid, h: Hydro, x, v, w, radius: float, rho, nu, dt, n_f
     """
     if force_timing not in ("start", "end"):
         raise ValueError(f"force_timing = {force_timing!r}: must be 'start' or 'end'")
+    if forcing == "implicit" and (iterations != 1 or ddt_voidfraction):
+        raise ValueError(f"forcing 'implicit' solves the correction with the pressure in one pass and has no "
+                         f"d(alpha)/dt source: iterations = {iterations} (must be 1), "
+                         f"ddt_voidfraction = {ddt_voidfraction} (must be False)")
     solve = poisson_solver(grid, str(x.dtype))
     cov, coeffs, alpha = geometry(grid, x, v, w, radius, h.s_wall) if geom is None else geom
     n = x.shape[0] if n_force is None else n_force
@@ -134,23 +140,33 @@ def ib_fluid_step(grid: Grid, h: Hydro, x, v, w, radius: float, rho, nu, dt, n_f
     u, p = navier_stokes.step(h.u, grid, solve, nu, dt, body, pu=pu, advection_substeps=advection_substeps)
     source = (alpha - h.alpha) / dt if ddt_voidfraction else None
     u2, impulse = u, 0.0
-    for k in range(iterations):
-        # materialised: otherwise XLA fuses the correction into its consumers (the
-        # divergence reads every face twice, the gradient update once more) and
-        # recomputes it there; 164-169 against 177-189 ms per d/8 step, side by side
-        if forcing.startswith("consistent"):
-            rate = "body" if forcing == "consistent_body" else "slip"
-            u_c = ib.correct_velocity_consistent(u2, grid, coeffs, nu * dt / grid.dx**2, dt, sigma_ref, iterations, rate)
-        elif forcing == "cfdem_full" and k > 0:
-            # later passes re-impose the fully covered faces only (the leak, not the blend)
-            u_c = ib.correct_velocity(u2, grid, tuple((jnp.where(t >= 1.0, t, 0.0), jnp.where(t >= 1.0, r, 0.0))
-                                                      for t, r in coeffs))
-        else:
-            u_c = ib.correct_velocity(u2, grid, coeffs)
-        u_c = jax.lax.optimization_barrier(u_c)
-        impulse = impulse + rho * grid.cell_volume * jnp.stack([jnp.sum(u_c[c] - u2[c]) for c in range(3)])
-        u2, phi = project(u_c, grid, solve, dt, source)
+    if forcing == "implicit":
+        u_c, beta = ib_implicit.penalised_velocity(u, grid, coeffs, nu * dt / grid.dx**2, dt, sigma_ref)
+        u2, phi, _ = ib_implicit.weighted_projection(u_c, beta, grid, solve, dt, solver_iterations)
         p = p + phi
+        # what the solids put in: the penalty and the pressure they withheld, dt (1 - beta) grad(phi)
+        # (a plain projection's grad(phi) sums to the walls' pressure force, not the solids')
+        g = gradient(phi, grid)
+        impulse = rho * grid.cell_volume * jnp.stack([jnp.sum(u_c[c] - u[c] + dt * (1.0 - beta[c]) * g[c])
+                                                      for c in range(3)])
+    else:
+        for k in range(iterations):
+            # materialised: otherwise XLA fuses the correction into its consumers (the
+            # divergence reads every face twice, the gradient update once more) and
+            # recomputes it there; 164-169 against 177-189 ms per d/8 step, side by side
+            if forcing.startswith("consistent"):
+                rate = "body" if forcing == "consistent_body" else "slip"
+                u_c = ib.correct_velocity_consistent(u2, grid, coeffs, nu * dt / grid.dx**2, dt, sigma_ref, iterations, rate)
+            elif forcing == "cfdem_full" and k > 0:
+                # later passes re-impose the fully covered faces only (the leak, not the blend)
+                u_c = ib.correct_velocity(u2, grid, tuple((jnp.where(t >= 1.0, t, 0.0), jnp.where(t >= 1.0, r, 0.0))
+                                                          for t, r in coeffs))
+            else:
+                u_c = ib.correct_velocity(u2, grid, coeffs)
+            u_c = jax.lax.optimization_barrier(u_c)
+            impulse = impulse + rho * grid.cell_volume * jnp.stack([jnp.sum(u_c[c] - u2[c]) for c in range(3)])
+            u2, phi = project(u_c, grid, solve, dt, source)
+            p = p + phi
     if force_timing == "end":
         f, t = ib.hydro_force(grid, cov_f, u2, p, rho, nu)
     return h.set(u=u2, p=p, alpha=alpha, force=f, torque=t, impulse=impulse, cfl=max_cfl(u2, grid, dt))

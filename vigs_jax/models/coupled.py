@@ -129,7 +129,8 @@ class CoupledModel:
                                  params.viscosity, params.dt * self.n_couple / m, n_force=self.scene.n_particles,
                                  geom=geom, ddt_voidfraction=fl.ddt_voidfraction, iterations=fl.ib_iterations,
                                  forcing=fl.ib_forcing, sigma_ref=fl.ib_sigma_ref,
-                                 advection_substeps=fl.advection_substeps, force_timing=fl.force_timing)
+                                 advection_substeps=fl.advection_substeps, force_timing=fl.force_timing,
+                                 solver_iterations=fl.ib_solver_iterations)
 
         out = sub(state.fluid)
         if m > 1:
