@@ -41,9 +41,23 @@ for _k in list(POINTS):  # the advection sub-cycled 4x (the TVD cap at CFL 2 ins
     POINTS[f"adv4_{_k}"] = {**_o, "fluid": {**_o.get("fluid", {}), "advection_substeps": 4}}
 
 
-def pumping(cpd: int, name: str, t_end: float = 0.2, window=(0.1, 0.2)) -> dict:
+def spaced_layer(spacing: float) -> None:
+    """Probe only: the layer's hexagonal lattice (and rim ring) at ``spacing`` diameters instead of 1
+    (touching spheres, open area ~9 % of the plane: sub-cell throats). At 1.4 the open area is ~54 %,
+    the narrowest throat 0.4 d (1.6 cells at d/4, 3.2 at d/8), and a free sphere still cannot pass
+    (the lattice hollow admits 2 (1.4) / sqrt(3) - 1 = 0.62 d)."""
+    from vigs_jax.dem import geometry, model
+
+    base = geometry.wall_layer_sites
+    model.wall_layer_sites = lambda radius, d: base(radius + (spacing - 1.0) * d / 2, spacing * d) \
+        if spacing != 1.0 else base(radius, d)
+
+
+def pumping(cpd: int, name: str, t_end: float = 0.2, window=(0.1, 0.2), spacing: float = 1.0) -> dict:
     import jax
     import numpy as np
+
+    spaced_layer(spacing)
 
     from vigs_jax import build, config, runner
 
@@ -69,7 +83,9 @@ def pumping(cpd: int, name: str, t_end: float = 0.2, window=(0.1, 0.2)) -> dict:
     ke, cfl = np.asarray(ke, np.float64), np.asarray(cfl, np.float64)
     t = (np.arange(k) + 1) * dt_f
     w = (t >= window[0]) & (t < window[1])
-    return {"point": name, "cpd": cpd, "dt_f": dt_f, "fluid_ke_mean_J": float(ke[w].mean()),
+    return {"point": name, "cpd": cpd, "dt_f": dt_f, "layer_spacing_d": spacing,
+            "layer_spheres": len(__import__("vigs_jax.dem.model").dem.model.wall_layer_sites(
+                cfg.scene.container.radius, cfg.scene.particles.diameter)), "fluid_ke_mean_J": float(ke[w].mean()),
             "fluid_ke_max_J": float(ke[w].max()), "cfl_max": float(cfl[w].max()),
             "wall_s": time.perf_counter() - t0, "window": list(window)}
 
@@ -80,8 +96,9 @@ def main(argv=None) -> int:
     ap.add_argument("--points", nargs="+", default=list(POINTS))
     ap.add_argument("--t-end", type=float, default=0.2)
     ap.add_argument("--json", default=None)
+    ap.add_argument("--spacing", type=float, default=1.0, help="the layer's lattice spacing in diameters (probe)")
     args = ap.parse_args(argv)
-    run_points(lambda c, n: pumping(c, n, args.t_end), args.cpd, args.points, args.json)
+    run_points(lambda c, n: pumping(c, n, args.t_end, spacing=args.spacing), args.cpd, args.points, args.json)
     return 0
 
 
