@@ -85,7 +85,7 @@ def pumping(cpd: int, name: str, t_end: float = 0.2, window=(0.1, 0.2), spacing:
     w = (t >= window[0]) & (t < window[1])
     return {"point": name, "cpd": cpd, "dt_f": dt_f, "layer_spacing_d": spacing,
             "layer_spheres": len(__import__("vigs_jax.dem.model").dem.model.wall_layer_sites(
-                cfg.scene.container.radius, cfg.scene.particles.diameter)), "fluid_ke_mean_J": float(ke[w].mean()),
+                cfg.scene.cyl_radius, cfg.scene.diameter)), "fluid_ke_mean_J": float(ke[w].mean()),
             "fluid_ke_max_J": float(ke[w].max()), "cfl_max": float(cfl[w].max()),
             "wall_s": time.perf_counter() - t0, "window": list(window)}
 
