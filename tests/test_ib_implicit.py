@@ -99,7 +99,6 @@ def test_penalty_rate_is_fixed_in_physical_time():
 
 
 def test_bad_combinations_name_the_key():
-    base = config.load("demo_vigs")  # noqa: F841  (the scene loads with the default forcing)
     for over, key in [({"ib_forcing": "implicit", "ib_iterations": 3}, "fluid.ib_iterations"),
                       ({"ib_forcing": "implicit", "ddt_voidfraction": True}, "fluid.ddt_voidfraction"),
                       ({"ib_solver_iterations": 0}, "fluid.ib_solver_iterations")]:
@@ -111,3 +110,18 @@ def test_bad_combinations_name_the_key():
     with pytest.raises(ValueError, match="iterations = 2"):
         ib_step.ib_fluid_step(grid, h, jnp.zeros((1, 3)), jnp.zeros((1, 3)), jnp.zeros((1, 3)), 0.01, 1000.0,
                               1e-6, 1e-4, forcing="implicit", iterations=2)
+
+
+def test_split_coefficients_add_up_to_the_whole():
+    """forcing "implicit" splits the correction into the free spheres' (blended) and the
+    prescribed spheres' + wall's (penalised): for spheres apart from each other and the
+    wall the two sets of T and R add up to the whole set's."""
+    grid = Grid((12, 14, 12), 0.01, origin=(-0.06, 0.0, -0.06))
+    x = jnp.asarray([[0.0, 0.03, 0.0], [0.0, 0.09, 0.005]])
+    v, w = jnp.asarray([[0.1, 0.2, 0.0], [0.0, -0.3, 0.1]]), jnp.asarray([[0.0, 1.0, 0.0], [2.0, 0.0, 0.0]])
+    geom = ib_step.geometry(grid, x, v, w, 0.02, jnp.zeros(grid.shape), n_free=1)
+    (cf, cl) = geom.split
+    for c in range(3):
+        for k in range(2):
+            np.testing.assert_allclose(np.asarray(cf[c][k] + cl[c][k]), np.asarray(geom.coeffs[c][k]), atol=1e-14)
+        assert float(jnp.max(cf[c][0])) == 1.0 and float(jnp.max(cl[c][0])) > 0.9  # both hold solid faces

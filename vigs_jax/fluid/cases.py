@@ -108,7 +108,8 @@ def periodic_array(phi: float = 0.064, cells: int = 16, visc_number: float = 0.1
 
     def body_fn(hh, _):
         return ib_fluid_step(grid, hh, x, x, x, a, rho, nu, dt, body=body, iterations=_passes(forcing, iterations),
-                             forcing=forcing, sigma_ref=sigma_ref, solver_iterations=solver_iterations), None
+                             forcing=forcing, sigma_ref=sigma_ref, solver_iterations=solver_iterations,
+                             n_free=0), None  # the sphere is held: a prescribed body
 
     h, _ = jax.jit(lambda hh: jax.lax.scan(body_fn, hh, None, length=steps))(h)
     u_mean = float(jnp.mean(h.u[0]))  # superficial velocity (volume average over the cell)

@@ -70,25 +70,38 @@ def fluid_fraction(grid: Grid, cov, s_wall, s_p=None):
 class Geometry(NamedTuple):
     """What a fluid step needs of the spheres' positions and motion: the covered
     cells (ib.Cover), the correction coefficients and the fluid fraction. Fluid
-    sub-steps with the spheres held share one (:func:`geometry`)."""
+    sub-steps with the spheres held share one (:func:`geometry`). ``split``: with
+    ``n_free`` given, the coefficients of the free spheres alone and of the rest (the
+    prescribed spheres and the wall), for forcing "implicit"; else None."""
 
     cov: Any
     coeffs: Any
     alpha: jnp.ndarray
+    split: Any = None
 
 
-def geometry(grid: Grid, x, v, w, radius: float, s_wall) -> Geometry:
-    """:class:`Geometry` of spheres at ``x`` (P, 3) [m] moving with ``v`` [m/s], ``w`` [rad/s]."""
+def geometry(grid: Grid, x, v, w, radius: float, s_wall, n_free: int | None = None) -> Geometry:
+    """:class:`Geometry` of spheres at ``x`` (P, 3) [m] moving with ``v`` [m/s], ``w`` [rad/s];
+    ``n_free``: the leading spheres that move freely (the split of forcing "implicit")."""
     cov = ib.cover(grid, x, radius)
     s_p, a, b = ib.rigid_moments(grid, cov, x, v, w)
+    split = None
+    if n_free is not None:
+        # the free spheres' moments by one more scatter; the prescribed ones' by difference (the
+        # moments are sums over spheres)
+        cov_f = jax.tree_util.tree_map(lambda q: q[:n_free], cov)
+        s_f, a_f, b_f = ib.rigid_moments(grid, cov_f, x[:n_free], v[:n_free], w[:n_free])
+        sub = lambda p, q: tuple(pi - qi for pi, qi in zip(p, q))  # noqa: E731
+        split = (ib.correction_coefficients(grid, s_f, a_f, b_f, None),
+                 ib.correction_coefficients(grid, s_p - s_f, sub(a, a_f), sub(b, b_f), s_wall))
     return Geometry(cov=cov, coeffs=ib.correction_coefficients(grid, s_p, a, b, s_wall),
-                    alpha=fluid_fraction(grid, cov, s_wall, s_p))
+                    alpha=fluid_fraction(grid, cov, s_wall, s_p), split=split)
 
 
 def ib_fluid_step(grid: Grid, h: Hydro, x, v, w, radius: float, rho, nu, dt, n_force=None, body=None,
                   ddt_voidfraction: bool = False, iterations: int = 1, forcing: str = "cfdem",
                   sigma_ref: float = ib.SIGMA_REF, advection_substeps: int = 1, geom: Geometry | None = None,
-                  force_timing: str = "start", solver_iterations: int = 10) -> Hydro:
+                  force_timing: str = "start", solver_iterations: int = 10, n_free: int | None = None) -> Hydro:
     """One fluid step with immersed spheres (steps 1-5 of the module docstring).
 
     Args:
@@ -111,8 +124,13 @@ def ib_fluid_step(grid: Grid, h: Hydro, x, v, w, radius: float, rho, nu, dt, n_f
         "end" (from the fields this step leaves, which answer the motion ``v``, ``w``
         given now: one fluid step less lag in the held force; measured on the demo
         bed and a wall rebound: no gain, docs/coupling_factors.md).
-        "implicit" (:mod:`~vigs_jax.fluid.ib_implicit`: the correction as an implicit
-        penalisation solved with the pressure, ``solver_iterations`` PCG iterations; one pass).
+        "implicit" (:mod:`~vigs_jax.fluid.ib_implicit`: on the prescribed spheres (those after
+        the first ``n_free``) and the wall, the correction as an implicit penalisation solved
+        with the pressure, ``solver_iterations`` PCG iterations; on the free spheres the
+        consistent blend before it. One pass. Free spheres are left out of the joint solve
+        because touching ones seal liquid pockets whose volume their relative motion changes:
+        with them in it, the bed's first steps stopped on overlaps within 1.3 ms).
+      n_free: the leading spheres that move freely (forcing "implicit"; default ``n_force``).
       iterations: correction + projection passes (multi-direct forcing, Luo et al.
         2007). One pass (cfdemSolverIB, the default) leaves the projection's leak
         through the spheres: at d/dx = 8 the force on a sphere of a simple cubic
@@ -131,8 +149,11 @@ def ib_fluid_step(grid: Grid, h: Hydro, x, v, w, radius: float, rho, nu, dt, n_f
                          f"d(alpha)/dt source: iterations = {iterations} (must be 1), "
                          f"ddt_voidfraction = {ddt_voidfraction} (must be False)")
     solve = poisson_solver(grid, str(x.dtype))
-    cov, coeffs, alpha = geometry(grid, x, v, w, radius, h.s_wall) if geom is None else geom
     n = x.shape[0] if n_force is None else n_force
+    if geom is None:
+        free = (n if n_free is None else n_free) if forcing == "implicit" else None
+        geom = geometry(grid, x, v, w, radius, h.s_wall, free)
+    cov, coeffs, alpha = geom.cov, geom.coeffs, geom.alpha
     pu = padded_velocity(h.u, grid)  # shared by the force and the predictor
     cov_f = jax.tree_util.tree_map(lambda q: q[:n], cov)
     if force_timing == "start":
@@ -141,7 +162,9 @@ def ib_fluid_step(grid: Grid, h: Hydro, x, v, w, radius: float, rho, nu, dt, n_f
     source = (alpha - h.alpha) / dt if ddt_voidfraction else None
     u2, impulse = u, 0.0
     if forcing == "implicit":
-        u_c, beta = ib_implicit.penalised_velocity(u, grid, coeffs, nu * dt / grid.dx**2, dt, sigma_ref)
+        c_free, c_fixed = geom.split
+        u_b = ib.correct_velocity_consistent(u, grid, c_free, nu * dt / grid.dx**2, dt, sigma_ref)
+        u_c, beta = ib_implicit.penalised_velocity(u_b, grid, c_fixed, nu * dt / grid.dx**2, dt, sigma_ref)
         u2, phi, _ = ib_implicit.weighted_projection(u_c, beta, grid, solve, dt, solver_iterations)
         p = p + phi
         # what the solids put in: the penalty and the pressure they withheld, dt (1 - beta) grad(phi)

@@ -122,7 +122,8 @@ class CoupledModel:
         fl = self.scene.fluid
         m = fl.substeps
         # the spheres are held over the sub-steps: their cells and coefficients once
-        geom = geometry(self.grid, x, v, w, self.scene.radius, state.fluid.s_wall)
+        geom = geometry(self.grid, x, v, w, self.scene.radius, state.fluid.s_wall,
+                        self.scene.n_particles if fl.ib_forcing == "implicit" else None)
 
         def sub(h):
             return ib_fluid_step(self.grid, h, x, v, w, self.scene.radius, params.fluid_density,
