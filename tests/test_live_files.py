@@ -241,7 +241,8 @@ for i in range({n}):  # until the reader has seen enough (its stop file), or n c
     if os.path.exists({path!r} + ".stop"):
         break
     obs.on_chunk(_chunk(i), i * K * SNAP_DT)
-    time.sleep(0.05)
+    time.sleep(0.2)  # a run computes for seconds between chunks; at 0.05 s a loaded 2-core machine's
+                     # reader met a write at every try for 20 s (2026-12-21) and gave up, as it should
 w.close()
 """
 
