@@ -337,7 +337,7 @@ def dense_array_k():
     blend and viscous number nu dt_f / dx^2."""
     tau = 1.0 / (6.0 * math.pi * (3.0 * 0.343 / (4.0 * math.pi)) ** (1.0 / 3.0) * 15.4)
     out = {}
-    for forcing, vns in (("cfdem", (0.15, 0.01)), ("consistent", (0.15, 0.01, 1e-3))):
+    for forcing, vns in (("cfdem", (0.15, 0.01)), ("consistent", (0.15, 0.01, 1e-3)), ("implicit", (0.15, 1e-3))):
         for vn in vns:
             r = cases.periodic_array(0.343, 9, visc_number=vn, time_visc=12.0 * tau, iterations=1, forcing=forcing)
             out[forcing, vn] = r["K_stress"] / r["K_reference"]
@@ -355,6 +355,15 @@ def test_consistent_ib_drag_does_not_depend_on_the_time_step(dense_array_k):
     ks = [dense_array_k["consistent", vn] for vn in (0.15, 0.01, 1e-3)]
     assert all(abs(k - 1.0) < 0.05 for k in ks), ks
     assert max(ks) - min(ks) < 0.05, ks
+
+
+def test_implicit_ib_drag_does_not_depend_on_the_time_step(dense_array_k):
+    """fluid.ib_forcing: implicit on a prescribed sphere (penalty solved with the pressure): K
+    within 2 % of Zick & Homsy's 15.4 at nu dt_f / dx^2 = 0.15 and 1e-3 and within 0.5 % of itself
+    (docs/ib_time_consistency.md: +0.1 / -0.0 % from 0.15 to 1e-4)."""
+    ks = [dense_array_k["implicit", vn] for vn in (0.15, 1e-3)]
+    assert all(abs(k - 1.0) < 0.02 for k in ks), ks
+    assert max(ks) - min(ks) < 0.005, ks
 
 
 def test_cfdem_blend_drifts_with_the_time_step(dense_array_k):

@@ -223,6 +223,7 @@ def test_non_finite_fluid_sets_the_guard_bit(immersed):
     assert int(step(inf_u).dem.error) & ERR_FLUID_NONFINITE
 
 
+@pytest.mark.slow  # CI time: 62 s; fluid.substeps is a diagnostic of docs/coupling_factors.md
 def test_fluid_substeps_equal_short_fluid_steps_with_the_spheres_held(immersed):
     """fluid.substeps = 3: one coupling's fluid advance = three ib_fluid_step calls of
     dt_f / 3 at the same sphere motion (geometry built once), the held force their
