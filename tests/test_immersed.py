@@ -112,6 +112,7 @@ def test_cfl_guard_stops_with_time_cause_and_setting(immersed, tmp_path):
         assert run.checkpoint_time == 0.0
 
 
+@pytest.mark.slow  # CI time: 85 s; test_sweep's vmapped cases against single runs stay in CI
 def test_vmapped_batch_equals_single_runs(immersed):
     cfg, path, res = immersed
     dem = build(cfg.scene)

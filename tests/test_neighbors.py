@@ -138,6 +138,7 @@ def _converging_column():
     return setup(c, pos, vel=vel)
 
 
+@pytest.mark.slow  # CI time: 88 s; test_sweep's batch overflow replay stays in CI
 def test_overflow_reallocates_and_replays_exactly():
     cfg, dem, p, s = _converging_column()
     big = dem.reallocate(s, p, factor=4.0)

@@ -22,6 +22,7 @@ def _bed(n=24):
     return setup(c, pos, capacity_factor=3.0)
 
 
+@pytest.mark.slow  # CI time: 37 s; test_sweep's vmapped cases against single runs stay in CI
 def test_vmap_batch_equals_single_runs():
     cfg, dem, p, s = _bed()
     fn = chunk_fn(dem, 10, 5, 6)                      # 300 steps, 6 snapshots
