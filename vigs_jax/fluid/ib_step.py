@@ -179,7 +179,8 @@ def ib_fluid_step(grid: Grid, h: Hydro, x, v, w, radius: float, rho, nu, dt, n_f
             # recomputes it there; 164-169 against 177-189 ms per d/8 step, side by side
             if forcing.startswith("consistent"):
                 rate = "body" if forcing == "consistent_body" else "slip"
-                u_c = ib.correct_velocity_consistent(u2, grid, coeffs, nu * dt / grid.dx**2, dt, sigma_ref, iterations, rate)
+                u_c = ib.correct_velocity_consistent(u2, grid, coeffs, nu * dt / grid.dx**2, dt, sigma_ref,
+                                                     iterations, rate)
             elif forcing == "cfdem_full" and k > 0:
                 # later passes re-impose the fully covered faces only (the leak, not the blend)
                 u_c = ib.correct_velocity(u2, grid, tuple((jnp.where(t >= 1.0, t, 0.0), jnp.where(t >= 1.0, r, 0.0))
