@@ -36,6 +36,9 @@ for _n in (2, 3, 6, 8):  # correction + projection passes (multi-direct forcing)
 for _k in ("cons_c15", "cons_c5", "cons_c5_dt5e-6"):  # the implicit correction (fluid/ib_implicit.py)
     _o = POINTS[_k]
     POINTS[_k.replace("cons", "imp")] = {**_o, "fluid": {**_o.get("fluid", {}), "ib_forcing": "implicit"}}
+for _k in ("imp_c15", "imp_c5"):  # fewer PCG iterations of the implicit correction's solve
+    _o = POINTS[_k]
+    POINTS[_k.replace("imp", "imp3")] = {**_o, "fluid": {**_o["fluid"], "ib_solver_iterations": 3}}
 for _k in list(POINTS):  # the advection sub-cycled 4x (the TVD cap at CFL 2 instead of 0.5)
     _o = POINTS[_k]
     POINTS[f"adv4_{_k}"] = {**_o, "fluid": {**_o.get("fluid", {}), "advection_substeps": 4}}
