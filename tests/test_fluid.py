@@ -360,7 +360,7 @@ def test_consistent_ib_drag_does_not_depend_on_the_time_step(dense_array_k):
 def test_implicit_ib_drag_does_not_depend_on_the_time_step(dense_array_k):
     """fluid.ib_forcing: implicit on a prescribed sphere (penalty solved with the pressure): K
     within 2 % of Zick & Homsy's 15.4 at nu dt_f / dx^2 = 0.15 and 1e-3 and within 0.5 % of itself
-    (docs/ib_time_consistency.md: +0.1 / -0.0 % from 0.15 to 1e-4)."""
+    (docs/ib_time_consistency.md: -0.04 % at 0.15, +0.05 % at 1e-4)."""
     ks = [dense_array_k["implicit", vn] for vn in (0.15, 1e-3)]
     assert all(abs(k - 1.0) < 0.02 for k in ks), ks
     assert max(ks) - min(ks) < 0.005, ks
