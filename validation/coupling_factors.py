@@ -69,7 +69,8 @@ POINTS = {
 _IMP = {"ib_forcing": "implicit", "advection_substeps": 4, "max_cfl": 5.0}
 POINTS.update({"imp_c15": {"fluid": dict(_IMP)}, "imp_c5": {"fluid": {**_IMP, "coupling_interval": 5}},
                "imp_c5_dt5e-6": {"fluid": {**_IMP, "coupling_interval": 5}, "time": {"dt": 5e-6}},
-               "imp3_c15": {"fluid": {**_IMP, "ib_solver_iterations": 3}}})
+               "imp3_c15": {"fluid": {**_IMP, "ib_solver_iterations": 3}},
+               "imp3_c5": {"fluid": {**_IMP, "ib_solver_iterations": 3, "coupling_interval": 5}}})
 CONSISTENT_REF = "cons_c5_dt5e-6"
 NOISE = ("c15", "c5", "cons_c15", "cons_c5")
 
@@ -138,7 +139,8 @@ WHAT = {
     "c15": "Table I: 15 DEM steps per fluid step, cfdemSolverIB blend, 1 pass",
     "c5": "dt_f = 5e-5 s", "c5_dt5e-6": "dt_f = 2.5e-5 s (DEM dt 5e-6 s)",
     "imp_c15": "implicit IB correction solved with the pressure (10 PCG iterations), advection sub-cycled 4x",
-    "imp_c5": "imp_c15 at dt_f = 5e-5 s", "imp3_c15": "imp_c15 with 3 PCG iterations", "imp_c5_dt5e-6": "imp_c15 at dt_f = 2.5e-5 s (DEM dt 5e-6 s)",
+    "imp_c5": "imp_c15 at dt_f = 5e-5 s", "imp3_c15": "imp_c15 with 3 PCG iterations",
+    "imp3_c5": "imp3_c15 at dt_f = 5e-5 s", "imp_c5_dt5e-6": "imp_c15 at dt_f = 2.5e-5 s (DEM dt 5e-6 s)",
     "c15_sub3": "fluid in 3 sub-steps per interval (fluid time error removed, coupling lag kept)",
     "c15_ib2": "2 correction + projection passes (blend applied twice)",
     "c15_adv3": "advection sub-cycled 3x (advective cap 0.5 -> 1.5)",
