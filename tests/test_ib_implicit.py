@@ -29,7 +29,7 @@ def test_unit_weights_give_the_plain_projection():
     u = _field(grid, 0)
     beta = tuple(jnp.ones_like(c) for c in u)
     want, phi_want = project(u, grid, solve, 0.01)
-    got, phi, rel = ib_implicit.weighted_projection(u, beta, grid, solve, 0.01, 3)
+    got, phi, _, rel = ib_implicit.weighted_projection(u, beta, grid, solve, 0.01, 3)
     for a, b in zip(got, want):
         np.testing.assert_allclose(np.asarray(a), np.asarray(b), atol=1e-10)
     np.testing.assert_allclose(np.asarray(phi), np.asarray(phi_want), atol=1e-10)
@@ -53,7 +53,7 @@ def test_weighted_projection_equals_a_dense_solve():
     mat = np.stack([np.asarray(a_op(jnp.asarray(e.reshape(grid.shape)))).ravel() for e in np.eye(n)], 1)
     b = -np.asarray(divergence(u, grid)).ravel() / dt
     phi_dense = np.linalg.lstsq(mat, b, rcond=None)[0]
-    got, phi, rel = ib_implicit.weighted_projection(u, beta, grid, solve, dt, 40)
+    got, phi, _, rel = ib_implicit.weighted_projection(u, beta, grid, solve, dt, 40)
     dphi = np.asarray(phi).ravel() - phi_dense
     np.testing.assert_allclose(dphi - dphi.mean(), 0.0, atol=1e-8 * np.abs(phi_dense).max())
     assert float(rel) < 1e-9
@@ -72,7 +72,7 @@ def test_sphere_faces_are_rigid_and_the_field_divergence_free():
     geom = ib_step.geometry(grid, x, v, w, 0.03, jnp.zeros(grid.shape))
     u = tuple(jnp.zeros(grid.shape) for _ in range(3))
     u_c, beta = ib_implicit.penalised_velocity(u, grid, geom.coeffs, 1e-6 * 0.01 / 0.01**2, 0.01, ib.SIGMA_REF)
-    out, _, rel = ib_implicit.weighted_projection(u_c, beta, grid, solve, 0.01, 120)
+    out, _, _, rel = ib_implicit.weighted_projection(u_c, beta, grid, solve, 0.01, 120)
     div0 = float(jnp.max(jnp.abs(divergence(u_c, grid))))
     assert float(jnp.max(jnp.abs(divergence(out, grid)))) < 1e-6 * div0 and float(rel) < 1e-6
     rigid = ib.correct_velocity(u, grid, geom.coeffs)  # T = 1 faces: the rigid velocity
@@ -119,9 +119,10 @@ def test_split_coefficients_add_up_to_the_whole():
     grid = Grid((12, 14, 12), 0.01, origin=(-0.06, 0.0, -0.06))
     x = jnp.asarray([[0.0, 0.03, 0.0], [0.0, 0.09, 0.005]])
     v, w = jnp.asarray([[0.1, 0.2, 0.0], [0.0, -0.3, 0.1]]), jnp.asarray([[0.0, 1.0, 0.0], [2.0, 0.0, 0.0]])
+    whole = ib_step.geometry(grid, x, v, w, 0.02, jnp.zeros(grid.shape)).coeffs
     geom = ib_step.geometry(grid, x, v, w, 0.02, jnp.zeros(grid.shape), n_free=1)
     (cf, cl) = geom.split
     for c in range(3):
         for k in range(2):
-            np.testing.assert_allclose(np.asarray(cf[c][k] + cl[c][k]), np.asarray(geom.coeffs[c][k]), atol=1e-14)
+            np.testing.assert_allclose(np.asarray(cf[c][k] + cl[c][k]), np.asarray(whole[c][k]), atol=1e-14)
         assert float(jnp.max(cf[c][0])) == 1.0 and float(jnp.max(cl[c][0])) > 0.9  # both hold solid faces

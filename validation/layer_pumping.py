@@ -63,6 +63,7 @@ def pumping(cpd: int, name: str, t_end: float = 0.2, window=(0.1, 0.2), spacing:
     spaced_layer(spacing)
 
     from vigs_jax import build, config, runner
+    from vigs_jax.dem import model
 
     over = config.deep_update({"scene": {"particles": {"count": 1}}, "gravity": 0.0,
                                "fluid": {"cells_per_diameter": cpd, "max_cfl": 5.0}}, POINTS[name])
@@ -87,8 +88,8 @@ def pumping(cpd: int, name: str, t_end: float = 0.2, window=(0.1, 0.2), spacing:
     t = (np.arange(k) + 1) * dt_f
     w = (t >= window[0]) & (t < window[1])
     return {"point": name, "cpd": cpd, "dt_f": dt_f, "layer_spacing_d": spacing,
-            "layer_spheres": len(__import__("vigs_jax.dem.model").dem.model.wall_layer_sites(
-                cfg.scene.cyl_radius, cfg.scene.diameter)), "fluid_ke_mean_J": float(ke[w].mean()),
+            "layer_spheres": len(model.wall_layer_sites(cfg.scene.cyl_radius, cfg.scene.diameter)),
+            "fluid_ke_mean_J": float(ke[w].mean()),
             "fluid_ke_max_J": float(ke[w].max()), "cfl_max": float(cfl[w].max()),
             "wall_s": time.perf_counter() - t0, "window": list(window)}
 

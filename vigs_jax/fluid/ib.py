@@ -244,20 +244,35 @@ def correct_velocity_consistent(u, grid: Grid, coeffs, visc_number, dt: float, s
     covered faces (T = 1) are rigid at every step as before.
     visc_number: nu dt_f / dx^2; dt [s]; sigma_ref: the calibration (fluid.ib_sigma_ref);
     passes: the correction passes of the step (the rate is shared among them);
-    rate: "slip" or "body" (see the code).
+    rate: "slip" or "body" (:func:`relaxation_exponent`).
     """
     def blend(c, uc):
-        t, r = coeffs[c]
-        full, part = t >= 1.0, t > 0.0
-        v_rig = r / jnp.where(part, t, 1.0)
-        # the advective rate: the face's slip (default) or the body's own speed
-        # (rate="body", a diagnostic of docs/coupling_factors.md: not Galilean invariant)
-        adv = jnp.abs(uc - v_rig) if rate == "slip" else jnp.abs(v_rig)
-        sigma = (visc_number + adv * (dt / grid.dx)) / (sigma_ref * passes)
-        teff = jnp.where(full, 1.0, jnp.where(part, -jnp.expm1(sigma * jnp.log1p(-jnp.where(full, 0.0, t))), 0.0))
+        full, part, v_rig, x = relaxation_exponent(uc, *coeffs[c], visc_number, dt, grid.dx, sigma_ref, passes, rate)
+        teff = jnp.where(full, 1.0, jnp.where(part, -jnp.expm1(-x), 0.0))
         return uc + teff * (v_rig - uc)
 
     return _on_inner_faces(u, grid, blend)
+
+
+def relaxation_exponent(uc, t, r, visc_number, dt: float, dx: float, sigma_ref: float, passes: int = 1,
+                        rate: str = "slip"):
+    """The consistent blend's relaxation of one face component over a step, shared by
+    :func:`correct_velocity_consistent` and the implicit correction (fluid/ib_implicit.py).
+
+    uc: the face values (the faces ``t`` covers); t, r: the face's (T_c, R_c) of
+    :func:`correction_coefficients`; visc_number: nu dt / dx^2; dt [s]; dx [m].
+    Returns (full, part, v_rig, x): the fully and partly covered faces, the rigid
+    velocity R / T there, and x = sigma (-ln(1 - T)) >= 0 with
+    sigma = (nu dt/dx^2 + |U - v_rig| dt/dx) / (sigma_ref passes), linear in dt
+    (x = lam dt, lam fixed in physical time); x is 0 on full faces (handled apart).
+    rate: "slip" (the face's slip, default) or "body" (the body's own speed, a
+    diagnostic of docs/coupling_factors.md: not Galilean invariant).
+    """
+    full, part = t >= 1.0, t > 0.0
+    v_rig = r / jnp.where(part, t, 1.0)
+    adv = jnp.abs(uc - v_rig) if rate == "slip" else jnp.abs(v_rig)
+    sigma = (visc_number + adv * (dt / dx)) / (sigma_ref * passes)
+    return full, part, v_rig, sigma * -jnp.log1p(-jnp.where(full, 0.0, t))
 
 
 def _coord(grid: Grid, axis: int, staggered: int, dtype):

@@ -27,6 +27,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
+from . import ib
 from .grid import Grid, divergence, gradient
 
 
@@ -43,11 +44,8 @@ def penalised_velocity(u, grid: Grid, coeffs, visc_number, dt, sigma_ref: float)
         t, r = coeffs[c]
         wall = not grid.periodic[c]
         uc = jax.lax.slice_in_dim(u[c], 1, u[c].shape[c], axis=c) if wall else u[c]
-        full, part = t >= 1.0, t > 0.0
-        v = r / jnp.where(part, t, 1.0)
         # lam dt = -ln(1 - T) (nu dt/dx^2 + |U - v| dt/dx) / sigma_ref: linear in dt (lam fixed)
-        rate_dt = (visc_number + jnp.abs(uc - v) * (dt / grid.dx)) / sigma_ref
-        lam_dt = rate_dt * -jnp.log1p(-jnp.where(full, 0.0, t))
+        full, _, v, lam_dt = ib.relaxation_exponent(uc, t, r, visc_number, dt, grid.dx, sigma_ref)
         beta = jnp.where(full, 0.0, 1.0 / (1.0 + lam_dt))
         new = beta * uc + (1.0 - beta) * v
         if wall:
@@ -60,12 +58,13 @@ def penalised_velocity(u, grid: Grid, coeffs, visc_number, dt, sigma_ref: float)
 
 
 def weighted_projection(u, beta, grid: Grid, solve, dt, iterations: int):
-    """Solve div(beta grad(phi)) = div(u) / dt by PCG; returns (u - dt beta grad(phi), phi, rel).
+    """Solve div(beta grad(phi)) = div(u) / dt by PCG; returns (u - dt beta grad(phi), phi, grad(phi), rel).
 
     u, beta: face fields (3 arrays); solve: the constant-coefficient Poisson solver of
     :func:`~vigs_jax.fluid.pressure.poisson_solver` (the preconditioner and the start);
-    iterations: PCG iterations after the start (static). rel: the final residual's norm
-    relative to the right-hand side's (a scalar, for tests and diagnostics).
+    iterations: PCG iterations after the start (static). grad(phi): its face gradient (3
+    arrays; callers account the momentum the solids withheld with it). rel: the final
+    residual's norm relative to the right-hand side's (a scalar, for tests and diagnostics).
     Cells whose six faces all have beta = 0 (inside a solid) have a zero row and a zero
     right-hand side (rigid motion is divergence-free): CG leaves them untouched.
     """
@@ -101,7 +100,7 @@ def weighted_projection(u, beta, grid: Grid, solve, dt, iterations: int):
     phi, r, *_ = jax.lax.fori_loop(0, iterations, body, (phi, r, z, z, rz))
     rel = jnp.linalg.norm(r) / jnp.maximum(jnp.linalg.norm(b), jnp.finfo(b.dtype).tiny)
     g = gradient(phi, grid)
-    return tuple(u[c] - dt * beta[c] * g[c] for c in range(3)), phi, rel
+    return tuple(u[c] - dt * beta[c] * g[c] for c in range(3)), phi, g, rel
 
 
 __all__ = ["penalised_velocity", "weighted_projection"]

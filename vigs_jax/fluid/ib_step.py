@@ -31,7 +31,7 @@ import jax.numpy as jnp
 from jax_md import dataclasses
 
 from . import ib, ib_implicit, navier_stokes
-from .grid import Grid, gradient, max_abs, padded_velocity
+from .grid import Grid, max_abs, padded_velocity
 from .pressure import poisson_solver, project
 
 
@@ -72,7 +72,8 @@ class Geometry(NamedTuple):
     cells (ib.Cover), the correction coefficients and the fluid fraction. Fluid
     sub-steps with the spheres held share one (:func:`geometry`). ``split``: with
     ``n_free`` given, the coefficients of the free spheres alone and of the rest (the
-    prescribed spheres and the wall), for forcing "implicit"; else None."""
+    prescribed spheres and the wall), for forcing "implicit", which uses only these
+    (``coeffs`` is then None); else None."""
 
     cov: Any
     coeffs: Any
@@ -85,17 +86,17 @@ def geometry(grid: Grid, x, v, w, radius: float, s_wall, n_free: int | None = No
     ``n_free``: the leading spheres that move freely (the split of forcing "implicit")."""
     cov = ib.cover(grid, x, radius)
     s_p, a, b = ib.rigid_moments(grid, cov, x, v, w)
-    split = None
-    if n_free is not None:
-        # the free spheres' moments by one more scatter; the prescribed ones' by difference (the
-        # moments are sums over spheres)
-        cov_f = jax.tree_util.tree_map(lambda q: q[:n_free], cov)
-        s_f, a_f, b_f = ib.rigid_moments(grid, cov_f, x[:n_free], v[:n_free], w[:n_free])
-        sub = lambda p, q: tuple(pi - qi for pi, qi in zip(p, q))  # noqa: E731
-        split = (ib.correction_coefficients(grid, s_f, a_f, b_f, None),
-                 ib.correction_coefficients(grid, s_p - s_f, sub(a, a_f), sub(b, b_f), s_wall))
-    return Geometry(cov=cov, coeffs=ib.correction_coefficients(grid, s_p, a, b, s_wall),
-                    alpha=fluid_fraction(grid, cov, s_wall, s_p), split=split)
+    alpha = fluid_fraction(grid, cov, s_wall, s_p)
+    if n_free is None:
+        return Geometry(cov=cov, coeffs=ib.correction_coefficients(grid, s_p, a, b, s_wall), alpha=alpha)
+    # the free spheres' moments by one more scatter; the prescribed ones' by difference (the
+    # moments are sums over spheres)
+    cov_f = jax.tree_util.tree_map(lambda q: q[:n_free], cov)
+    s_f, a_f, b_f = ib.rigid_moments(grid, cov_f, x[:n_free], v[:n_free], w[:n_free])
+    sub = lambda p, q: tuple(pi - qi for pi, qi in zip(p, q))  # noqa: E731
+    split = (ib.correction_coefficients(grid, s_f, a_f, b_f, None),
+             ib.correction_coefficients(grid, s_p - s_f, sub(a, a_f), sub(b, b_f), s_wall))
+    return Geometry(cov=cov, coeffs=None, alpha=alpha, split=split)
 
 
 def ib_fluid_step(grid: Grid, h: Hydro, x, v, w, radius: float, rho, nu, dt, n_force=None, body=None,
@@ -163,13 +164,13 @@ def ib_fluid_step(grid: Grid, h: Hydro, x, v, w, radius: float, rho, nu, dt, n_f
     u2, impulse = u, 0.0
     if forcing == "implicit":
         c_free, c_fixed = geom.split
-        u_b = ib.correct_velocity_consistent(u, grid, c_free, nu * dt / grid.dx**2, dt, sigma_ref)
-        u_c, beta = ib_implicit.penalised_velocity(u_b, grid, c_fixed, nu * dt / grid.dx**2, dt, sigma_ref)
-        u2, phi, _ = ib_implicit.weighted_projection(u_c, beta, grid, solve, dt, solver_iterations)
+        visc = nu * dt / grid.dx**2
+        u_b = ib.correct_velocity_consistent(u, grid, c_free, visc, dt, sigma_ref)
+        u_c, beta = ib_implicit.penalised_velocity(u_b, grid, c_fixed, visc, dt, sigma_ref)
+        u2, phi, g, _ = ib_implicit.weighted_projection(u_c, beta, grid, solve, dt, solver_iterations)
         p = p + phi
         # what the solids put in: the penalty and the pressure they withheld, dt (1 - beta) grad(phi)
         # (a plain projection's grad(phi) sums to the walls' pressure force, not the solids')
-        g = gradient(phi, grid)
         impulse = rho * grid.cell_volume * jnp.stack([jnp.sum(u_c[c] - u[c] + dt * (1.0 - beta[c]) * g[c])
                                                       for c in range(3)])
     else:
