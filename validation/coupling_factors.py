@@ -65,12 +65,18 @@ POINTS = {
     "cons_c5_dt5e-6": {"fluid": {"ib_forcing": "consistent", "coupling_interval": 5}, "time": {"dt": 5e-6}},
 }
 # the implicit correction (fluid/ib_implicit.py) with the advection sub-cycled 4x (its layer jets reach
-# CFL ~3 at Table I's step, layer_pumping.py), the guard at the schema's limit
-_IMP = {"ib_forcing": "implicit", "advection_substeps": 4, "max_cfl": 5.0}
+# CFL ~3 at Table I's step, layer_pumping.py); the guard bounds one sub-step's CFL (coupled.py):
+# 1.25 x 4 = the step CFL 5 these points ran with
+_IMP = {"ib_forcing": "implicit", "advection_substeps": 4, "max_cfl": 1.25}
 POINTS.update({"imp_c15": {"fluid": dict(_IMP)}, "imp_c5": {"fluid": {**_IMP, "coupling_interval": 5}},
                "imp_c5_dt5e-6": {"fluid": {**_IMP, "coupling_interval": 5}, "time": {"dt": 5e-6}},
                "imp3_c15": {"fluid": {**_IMP, "ib_solver_iterations": 3}},
                "imp3_c5": {"fluid": {**_IMP, "ib_solver_iterations": 3, "coupling_interval": 5}}})
+# d/6 and finer: the layer jets reach step CFL ~5-6, so the advection is sub-cycled 8x and the
+# guard bounds one sub-step's CFL at 1 (coupled.py); 3 PCG iterations (imp3 = imp at d/4)
+_IMP8 = {"ib_forcing": "implicit", "advection_substeps": 8, "max_cfl": 1.0, "ib_solver_iterations": 3}
+POINTS.update({"imp8_c15": {"fluid": dict(_IMP8)}, "imp8_c5": {"fluid": {**_IMP8, "coupling_interval": 5}},
+               "imp8_c5_dt5e-6": {"fluid": {**_IMP8, "coupling_interval": 5}, "time": {"dt": 5e-6}}})
 CONSISTENT_REF = "cons_c5_dt5e-6"
 NOISE = ("c15", "c5", "cons_c15", "cons_c5")
 
@@ -122,7 +128,8 @@ def family(outdir, cpd, rows, only=None, scene="demo_vigs", noise=None):
         return
     ref_name = "c5_dt5e-6" if "c5_dt5e-6" in recs else ("c5" if "c5" in recs else next(iter(recs)))
     for name, r in recs.items():
-        against = name[:-6] if name.endswith("_noise") else (
+        fam_ref = name.split("_c")[0] + "_c5_dt5e-6"
+        against = name[:-6] if name.endswith("_noise") else fam_ref if fam_ref in recs else (
             CONSISTENT_REF if name.startswith("cons") and CONSISTENT_REF in recs else
             "imp_c5_dt5e-6" if name.startswith("imp") and "imp_c5_dt5e-6" in recs else ref_name)
         err = _errors(r["path"], recs[against]["path"], 0.1, 0.3)
@@ -140,7 +147,10 @@ WHAT = {
     "c5": "dt_f = 5e-5 s", "c5_dt5e-6": "dt_f = 2.5e-5 s (DEM dt 5e-6 s)",
     "imp_c15": "implicit IB correction solved with the pressure (10 PCG iterations), advection sub-cycled 4x",
     "imp_c5": "imp_c15 at dt_f = 5e-5 s", "imp3_c15": "imp_c15 with 3 PCG iterations",
-    "imp3_c5": "imp3_c15 at dt_f = 5e-5 s", "imp_c5_dt5e-6": "imp_c15 at dt_f = 2.5e-5 s (DEM dt 5e-6 s)",
+    "imp3_c5": "imp3_c15 at dt_f = 5e-5 s",
+    "imp8_c15": "imp3_c15 with the advection sub-cycled 8x, guard at CFL 1 per sub-step",
+    "imp8_c5": "imp8_c15 at dt_f = 5e-5 s", "imp8_c5_dt5e-6": "imp8_c15 at dt_f = 2.5e-5 s (DEM dt 5e-6 s)",
+    "imp_c5_dt5e-6": "imp_c15 at dt_f = 2.5e-5 s (DEM dt 5e-6 s)",
     "c15_sub3": "fluid in 3 sub-steps per interval (fluid time error removed, coupling lag kept)",
     "c15_ib2": "2 correction + projection passes (blend applied twice)",
     "c15_adv3": "advection sub-cycled 3x (advective cap 0.5 -> 1.5)",

@@ -163,7 +163,7 @@ def cmd_validate(args) -> int:
         dt_f = float(cfg.params.dt) * fl.coupling_interval
         print(f"  immersed: grid {'x'.join(map(str, fl.shape))} cells of {fl.dx:g} m (d/{cfg.fluid.cells_per_diameter}), "
               f"dt_f = {dt_f:g} s ({fl.coupling_interval} DEM steps), {fl.ib_iterations} IB pass(es), "
-              f"CFL guard {fl.max_cfl:g}")
+              f"CFL guard {fl.max_cfl:g} x {fl.advection_substeps} advective sub-step(s)")
     print(layer_line(cfg) or "  no vibrating layer")
     return 0
 

@@ -45,8 +45,9 @@ TABLE: dict[Error, _Entry] = {
     Error.OVERLAP: _Entry("overlap above scene.max_overlap",
                           "lower time.dt or raise material.youngs_modulus (or scene.max_overlap)"),
     Error.ESCAPED: _Entry("a particle left the container", "lower time.dt (a sphere passed through a wall)"),
-    Error.CFL: _Entry("fluid CFL above fluid.max_cfl",
-                      "lower fluid.coupling_interval or time.dt, or coarsen fluid.cells_per_diameter"),
+    Error.CFL: _Entry("fluid CFL above fluid.max_cfl x fluid.advection_substeps",
+                      "lower fluid.coupling_interval or time.dt, raise fluid.advection_substeps, "
+                      "or coarsen fluid.cells_per_diameter"),
     Error.FLUID_NONFINITE: _Entry("non-finite fluid velocity or pressure",
                                   "lower fluid.coupling_interval or time.dt, or fluid.ib_iterations "
                                   "(explicit coupling)"),

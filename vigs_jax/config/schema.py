@@ -156,7 +156,7 @@ class Fluid:
     predictor); force_timing: "start" (cfdemSolverIB: the force held over an
     interval is the previous fluid step's) or "end" (the force of the fluid step
     just taken at the spheres' current motion; fluid/ib_step.py); max_cfl: the run stops when
-    max|u| dt_f / dx exceeds it; field_rate: fluid-field snapshots per second [Hz]
+    the CFL of one advective update, max|u| dt_f / (advection_substeps dx), exceeds it; field_rate: fluid-field snapshots per second [Hz]
     (0 = none).
     """
 

@@ -77,7 +77,7 @@ class FluidScene:
         (fluid/ib_step.py; the last: PCG iterations of "implicit").
       advection_substeps: sub-cycles of the advective update per fluid step.
       force_timing: "start" or "end" (fluid/ib_step.py ib_fluid_step).
-      max_cfl: CFL guard.
+      max_cfl: CFL guard on one advective sub-step (the step's CFL / advection_substeps).
     """
 
     shape: tuple

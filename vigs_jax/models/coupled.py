@@ -148,8 +148,11 @@ class CoupledModel:
         # propagates both), so two reductions test everything (4 isfinite passes and
         # their reductions cost ~10 ms at d/8)
         bad = ~(jnp.isfinite(out.cfl) & jnp.isfinite(max_abs(out.p)))
+        # max_cfl bounds the CFL of one explicit advective update: with the advection
+        # sub-cycled n times the step's CFL may reach n max_cfl (the viscous term and
+        # the projection are not CFL-limited; the IB correction is implicit or a blend)
         err = d.error | jnp.where(bad, int(Error.FLUID_NONFINITE), 0) | jnp.where(
-            out.cfl > fl.max_cfl, int(Error.CFL), 0)
+            out.cfl > fl.max_cfl * fl.advection_substeps, int(Error.CFL), 0)
         return CoupledState(dem=d.set(error=err.astype(jnp.int32)), fluid=out)
 
     def step(self, state: CoupledState, params) -> CoupledState:
