@@ -35,6 +35,8 @@ def main(argv=None) -> int:
     ap.add_argument("--sigma-ref", type=float, nargs="+", default=[SIGMA_REF])
     ap.add_argument("--d-cells", type=float, default=8.0)
     ap.add_argument("--tau", type=float, default=12.0, help="run length in relaxation times")
+    ap.add_argument("--steady", action="store_true",
+                    help="the step map's fixed point by Newton-GMRES instead of --tau of time marching")
     ap.add_argument("--json", default=None)
     ap.add_argument("--doc", nargs="+", default=None, metavar="JSON",
                     help="write docs/ib_time_consistency.md from these result files and stop")
@@ -58,8 +60,9 @@ def main(argv=None) -> int:
                 for vn in args.visc:
                     t = time.perf_counter()
                     r = periodic_array(phi=phi, cells=cells, visc_number=vn, time_visc=args.tau * tau,
-                                       iterations=passes, forcing=forcing, sigma_ref=sref or SIGMA_REF)
-                    r.update(forcing=forcing, sigma_ref=sref, passes=passes, visc_number=vn, wall_s=time.perf_counter() - t,
+                                       iterations=passes, forcing=forcing, sigma_ref=sref or SIGMA_REF,
+                                       steady=args.steady)
+                    r.update(steady=args.steady, forcing=forcing, sigma_ref=sref, passes=passes, visc_number=vn, wall_s=time.perf_counter() - t,
                              err_stress=r["K_stress"] / r["K_reference"] - 1.0,
                              err_balance=r["K_balance"] / r["K_reference"] - 1.0)
                     rows.append(r)

@@ -86,7 +86,7 @@ def _passes(forcing: str, iterations: int) -> int:
 
 def periodic_array(phi: float = 0.064, cells: int = 16, visc_number: float = 0.16, time_visc: float = 0.6,
                    iterations: int = 3, dtype=jnp.float64, forcing: str = "cfdem", sigma_ref: float = ib.SIGMA_REF,
-                   solver_iterations: int = 10):
+                   solver_iterations: int = 10, steady: bool = False):
     """Stokes flow through a simple cubic array (one fixed sphere in a periodic cube).
 
     Box L = ``cells`` dx, sphere radius from phi; body force G along x, Re << 1.
@@ -95,6 +95,11 @@ def periodic_array(phi: float = 0.064, cells: int = 16, visc_number: float = 0.1
     part rho G V_cells over its integration cells, which the periodic pressure
     does not carry; (b) the box's momentum balance, F = rho G L^3. Also the
     momentum the immersed-boundary correction removes per unit time (= F when steady).
+
+    ``steady``: instead of ``time_visc`` of time marching, the step map's own fixed point
+    u = step(u) by Newton-GMRES (:func:`steady_state`): the state the marching converges to,
+    at any viscous number (at 1e-4 the marching needs 10^5-10^7 steps). 'steps' is then 0,
+    'newton' the Newton iterations, 'steady_residual' the last max |step(u) - u| / max |u|.
     """
     dx = 1.0 / cells
     a = (3.0 * phi / (4.0 * math.pi)) ** (1.0 / 3.0)  # L = 1
@@ -111,7 +116,17 @@ def periodic_array(phi: float = 0.064, cells: int = 16, visc_number: float = 0.1
                              forcing=forcing, sigma_ref=sigma_ref, solver_iterations=solver_iterations,
                              n_free=0), None  # the sphere is held: a prescribed body
 
-    h, _ = jax.jit(lambda hh: jax.lax.scan(body_fn, hh, None, length=steps))(h)
+    extra = {}
+    if steady:
+        def step_u(u):
+            return body_fn(h.set(u=u), None)[0].u
+
+        u, info = steady_state(step_u, h.u)
+        steps, extra = 0, {"steady_residual": info["residual"], "newton": info["newton"]}
+        # two steps from the fixed point: the force of the second is taken from the first's u and p
+        h = body_fn(body_fn(h.set(u=u), None)[0], None)[0]
+    else:
+        h, _ = jax.jit(lambda hh: jax.lax.scan(body_fn, hh, None, length=steps))(h)
     u_mean = float(jnp.mean(h.u[0]))  # superficial velocity (volume average over the cell)
     cov = ib.cover(grid, x, a)
     v_cells = float(jnp.sum((cov.s > 0) & (cov.flat < grid.size))) * grid.cell_volume
@@ -122,7 +137,41 @@ def periodic_array(phi: float = 0.064, cells: int = 16, visc_number: float = 0.1
     return {"phi": phi, "cells": cells, "d_over_dx": 2 * a / dx, "steps": steps,
             "K_stress": f_stress / stokes, "K_balance": rho * g / stokes, "K_reference": ref,
             "force_stress": f_stress, "force_balance": rho * g * 1.0,
-            "ib_momentum_rate": -float(h.impulse[0]) / dt}
+            "ib_momentum_rate": -float(h.impulse[0]) / dt, **extra}
+
+
+def steady_state(step, u0, rtol: float = 1e-12, newton: int = 6, restart: int = 200, maxiter: int = 20):
+    """The fixed point u = step(u) of a fluid step map, by Newton's method with matrix-free GMRES.
+
+    step: a pure map of face fields (3 arrays) -> face fields; u0: the start. Each Newton
+    iteration solves (I - J) du = step(u) - u with J the step's Jacobian (jax.jvp products,
+    GMRES to a relative residual of 1e-10, restarted every ``restart`` vectors, at most
+    ``maxiter`` restarts) and stops when
+    max |step(u) - u| <= rtol max |u|. Time marching converges to the same state at the rate
+    of the slowest mode, ~(nu dt / dx^2) (2 pi dx / L)^2 per step; GMRES's count depends on the
+    spectrum's relative spread, not on dt. Returns (u, {"residual", "newton"}).
+    """
+    def resid(u):
+        return jax.tree_util.tree_map(jnp.subtract, step(u), u)
+
+    def size(t):
+        return max(float(jnp.max(jnp.abs(a))) for a in t)
+
+    @jax.jit
+    def newton_step(u):
+        r = resid(u)
+        d, _ = jax.scipy.sparse.linalg.gmres(lambda v: jax.jvp(resid, (u,), (v,))[1],
+                                             jax.tree_util.tree_map(jnp.negative, r),
+                                             tol=1e-10, atol=0.0, restart=restart, maxiter=maxiter)
+        return jax.tree_util.tree_map(jnp.add, u, d)
+
+    u, res, k = u0, float("inf"), 0
+    for k in range(newton + 1):
+        res = size(resid(u)) / max(size(u), 1e-300)
+        if res <= rtol or k == newton:
+            break
+        u = newton_step(u)
+    return u, {"residual": res, "newton": k}
 
 
 def settling_sphere(case: str = "E4", d_cells: float = 8.0, t_end: float = 1.2, cfl: float = 0.3,
