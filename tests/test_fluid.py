@@ -330,6 +330,20 @@ def test_settling_sphere_terminal_velocity_ten_cate_e3():
     assert np.all(np.diff(v[: len(v) // 3]) > 0)  # accelerates monotonically from rest
 
 
+def test_steady_state_solver_equals_long_time_marching():
+    """cases.steady_state (Newton-GMRES on the step map) finds the state the time marching
+    converges to: phi = 0.343, d/dx = 7.8, the implicit correction at nu dt_f / dx^2 = 0.15,
+    against 100 relaxation times of marching (428 steps; 12 of them, 51 steps, were still
+    0.6 % off in K, docs/ib_time_consistency.md)."""
+    tau = 1.0 / (6.0 * math.pi * (3.0 * 0.343 / (4.0 * math.pi)) ** (1.0 / 3.0) * 15.4)
+    kw = dict(visc_number=0.15, iterations=1, forcing="implicit")
+    s = cases.periodic_array(0.343, 9, steady=True, **kw)
+    m = cases.periodic_array(0.343, 9, time_visc=100.0 * tau, **kw)
+    assert s["steady_residual"] < 1e-12 and s["newton"] <= 4, s
+    assert s["K_stress"] == pytest.approx(m["K_stress"], rel=1e-5), (s["K_stress"], m["K_stress"])
+    assert s["K_balance"] == pytest.approx(m["K_balance"], rel=1e-5), (s["K_balance"], m["K_balance"])
+
+
 @pytest.fixture(scope="module")
 def dense_array_k():
     """K(stress) of Zick & Homsy's simple cubic array at phi = 0.343, d/dx = 7.8 (9^3

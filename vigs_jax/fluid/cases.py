@@ -99,7 +99,8 @@ def periodic_array(phi: float = 0.064, cells: int = 16, visc_number: float = 0.1
     ``steady``: instead of ``time_visc`` of time marching, the step map's own fixed point
     u = step(u) by Newton-GMRES (:func:`steady_state`): the state the marching converges to,
     at any viscous number (at 1e-4 the marching needs 10^5-10^7 steps). 'steps' is then 0,
-    'newton' the Newton iterations, 'steady_residual' the last max |step(u) - u| / max |u|.
+    'newton' the Newton iterations, 'jacobian_products' the GMRES products, 'steady_residual'
+    the last max |step(u) - u| / max |u|.
     """
     dx = 1.0 / cells
     a = (3.0 * phi / (4.0 * math.pi)) ** (1.0 / 3.0)  # L = 1
@@ -122,7 +123,8 @@ def periodic_array(phi: float = 0.064, cells: int = 16, visc_number: float = 0.1
             return body_fn(h.set(u=u), None)[0].u
 
         u, info = steady_state(step_u, h.u)
-        steps, extra = 0, {"steady_residual": info["residual"], "newton": info["newton"]}
+        steps, extra = 0, {"steady_residual": info["residual"], "newton": info["newton"],
+                           "jacobian_products": info["products"]}
         # two steps from the fixed point: the force of the second is taken from the first's u and p
         h = body_fn(body_fn(h.set(u=u), None)[0], None)[0]
     else:
@@ -145,33 +147,45 @@ def steady_state(step, u0, rtol: float = 1e-12, newton: int = 6, restart: int = 
 
     step: a pure map of face fields (3 arrays) -> face fields; u0: the start. Each Newton
     iteration solves (I - J) du = step(u) - u with J the step's Jacobian (jax.jvp products,
-    GMRES to a relative residual of 1e-10, restarted every ``restart`` vectors, at most
-    ``maxiter`` restarts) and stops when
+    jitted; scipy's GMRES, which jax depends on, to a relative residual of 1e-10, restarted
+    every ``restart`` vectors, at most ``maxiter`` restarts) and stops when
     max |step(u) - u| <= rtol max |u|. Time marching converges to the same state at the rate
     of the slowest mode, ~(nu dt / dx^2) (2 pi dx / L)^2 per step; GMRES's count depends on the
-    spectrum's relative spread, not on dt. Returns (u, {"residual", "newton"}).
+    spectrum's relative spread, not on dt (phi = 0.343, 9^3 cells, nu dt / dx^2 = 1e-4: 112 +
+    135 products, against ~10^5 marching steps). Returns (u, {"residual", "newton", "products"}).
     """
-    def resid(u):
-        return jax.tree_util.tree_map(jnp.subtract, step(u), u)
+    import scipy.sparse.linalg as sla
 
-    def size(t):
-        return max(float(jnp.max(jnp.abs(a))) for a in t)
+    shapes = [a.shape for a in u0]
+    dtype = u0[0].dtype
+    cut = np.cumsum([int(np.prod(sh)) for sh in shapes])[:-1]
 
-    @jax.jit
-    def newton_step(u):
-        r = resid(u)
-        d, _ = jax.scipy.sparse.linalg.gmres(lambda v: jax.jvp(resid, (u,), (v,))[1],
-                                             jax.tree_util.tree_map(jnp.negative, r),
-                                             tol=1e-10, atol=0.0, restart=restart, maxiter=maxiter)
-        return jax.tree_util.tree_map(jnp.add, u, d)
+    def unflat(v):
+        return tuple(p.reshape(sh) for p, sh in zip(jnp.split(v, cut), shapes))
 
-    u, res, k = u0, float("inf"), 0
+    def resid(v):
+        return jnp.concatenate([(a - b).ravel() for a, b in zip(step(unflat(v)), unflat(v))])
+
+    res_fn = jax.jit(resid)
+    jvp_fn = jax.jit(lambda v, d: jax.jvp(resid, (v,), (d,))[1])
+    v = jnp.concatenate([a.ravel() for a in u0])
+    res, k, products = float("inf"), 0, 0
     for k in range(newton + 1):
-        res = size(resid(u)) / max(size(u), 1e-300)
+        r = np.array(res_fn(v))
+        res = float(np.abs(r).max() / max(float(jnp.max(jnp.abs(v))), 1e-300))
         if res <= rtol or k == newton:
             break
-        u = newton_step(u)
-    return u, {"residual": res, "newton": k}
+        count = [0]
+
+        def matvec(d, v=v, count=count):
+            count[0] += 1
+            return np.array(jvp_fn(v, jnp.asarray(d, dtype)))
+
+        op = sla.LinearOperator((r.size, r.size), matvec=matvec, dtype=r.dtype)
+        d, _ = sla.gmres(op, -r, rtol=1e-10, atol=0.0, restart=restart, maxiter=maxiter)
+        products += count[0]
+        v = v + jnp.asarray(d, dtype)
+    return unflat(v), {"residual": res, "newton": k, "products": products}
 
 
 def settling_sphere(case: str = "E4", d_cells: float = 8.0, t_end: float = 1.2, cfl: float = 0.3,
