@@ -330,15 +330,22 @@ def test_settling_sphere_terminal_velocity_ten_cate_e3():
     assert np.all(np.diff(v[: len(v) // 3]) > 0)  # accelerates monotonically from rest
 
 
-def test_steady_state_solver_equals_long_time_marching():
+@pytest.fixture(scope="module")
+def implicit_steady():
+    """The implicit correction's steady states (cases.steady_state) at phi = 0.343, d/dx = 7.8
+    (9^3 cells), nu dt_f / dx^2 = 0.15 and 1e-4 (the paper scene's; ~10^5 marching steps)."""
+    return {vn: cases.periodic_array(0.343, 9, visc_number=vn, iterations=1, forcing="implicit", steady=True)
+            for vn in (0.15, 1e-4)}
+
+
+def test_steady_state_solver_equals_long_time_marching(implicit_steady):
     """cases.steady_state (Newton-GMRES on the step map) finds the state the time marching
-    converges to: phi = 0.343, d/dx = 7.8, the implicit correction at nu dt_f / dx^2 = 0.15,
-    against 100 relaxation times of marching (428 steps; 12 of them, 51 steps, were still
-    0.6 % off in K, docs/ib_time_consistency.md)."""
+    converges to: the implicit correction at nu dt_f / dx^2 = 0.15 against 100 relaxation
+    times of marching (428 steps; 12 of them, 51 steps, were still 0.6 % off in K,
+    docs/ib_time_consistency.md)."""
     tau = 1.0 / (6.0 * math.pi * (3.0 * 0.343 / (4.0 * math.pi)) ** (1.0 / 3.0) * 15.4)
-    kw = dict(visc_number=0.15, iterations=1, forcing="implicit")
-    s = cases.periodic_array(0.343, 9, steady=True, **kw)
-    m = cases.periodic_array(0.343, 9, time_visc=100.0 * tau, **kw)
+    s = implicit_steady[0.15]
+    m = cases.periodic_array(0.343, 9, visc_number=0.15, time_visc=100.0 * tau, iterations=1, forcing="implicit")
     assert s["steady_residual"] < 1e-12 and s["newton"] <= 4, s
     assert s["K_stress"] == pytest.approx(m["K_stress"], rel=1e-5), (s["K_stress"], m["K_stress"])
     assert s["K_balance"] == pytest.approx(m["K_balance"], rel=1e-5), (s["K_balance"], m["K_balance"])
@@ -351,7 +358,7 @@ def dense_array_k():
     blend and viscous number nu dt_f / dx^2."""
     tau = 1.0 / (6.0 * math.pi * (3.0 * 0.343 / (4.0 * math.pi)) ** (1.0 / 3.0) * 15.4)
     out = {}
-    for forcing, vns in (("cfdem", (0.15, 0.01)), ("consistent", (0.15, 0.01, 1e-3)), ("implicit", (0.15, 1e-3))):
+    for forcing, vns in (("cfdem", (0.15, 0.01)), ("consistent", (0.15, 0.01, 1e-3))):
         for vn in vns:
             r = cases.periodic_array(0.343, 9, visc_number=vn, time_visc=12.0 * tau, iterations=1, forcing=forcing)
             out[forcing, vn] = r["K_stress"] / r["K_reference"]
@@ -371,13 +378,14 @@ def test_consistent_ib_drag_does_not_depend_on_the_time_step(dense_array_k):
     assert max(ks) - min(ks) < 0.05, ks
 
 
-def test_implicit_ib_drag_does_not_depend_on_the_time_step(dense_array_k):
-    """fluid.ib_forcing: implicit on a prescribed sphere (penalty solved with the pressure): K
-    within 2 % of Zick & Homsy's 15.4 at nu dt_f / dx^2 = 0.15 and 1e-3 and within 0.5 % of itself
-    (docs/ib_time_consistency.md: -0.04 % at 0.15, +0.05 % at 1e-4)."""
-    ks = [dense_array_k["implicit", vn] for vn in (0.15, 1e-3)]
+def test_implicit_ib_drag_does_not_depend_on_the_time_step(implicit_steady):
+    """fluid.ib_forcing: implicit on a prescribed sphere (penalty solved with the pressure): at
+    steady state K within 2 % of Zick & Homsy's 15.4 at nu dt_f / dx^2 = 0.15 and 1e-4 and within
+    0.1 % of itself (measured -0.678 / -0.675 %, docs/ib_time_consistency.md)."""
+    ks = [implicit_steady[vn]["K_stress"] / implicit_steady[vn]["K_reference"] for vn in (0.15, 1e-4)]
     assert all(abs(k - 1.0) < 0.02 for k in ks), ks
-    assert max(ks) - min(ks) < 0.005, ks
+    assert max(ks) - min(ks) < 0.001, ks
+    assert all(r["steady_residual"] < 1e-12 for r in implicit_steady.values())
 
 
 def test_cfdem_blend_drifts_with_the_time_step(dense_array_k):

@@ -142,7 +142,7 @@ def periodic_array(phi: float = 0.064, cells: int = 16, visc_number: float = 0.1
             "ib_momentum_rate": -float(h.impulse[0]) / dt, **extra}
 
 
-def steady_state(step, u0, rtol: float = 1e-12, newton: int = 6, restart: int = 200, maxiter: int = 20):
+def steady_state(step, u0, rtol: float = 1e-12, newton: int = 6, restart: int = 1000, maxiter: int = 3):
     """The fixed point u = step(u) of a fluid step map, by Newton's method with matrix-free GMRES.
 
     step: a pure map of face fields (3 arrays) -> face fields; u0: the start. Each Newton
@@ -152,7 +152,8 @@ def steady_state(step, u0, rtol: float = 1e-12, newton: int = 6, restart: int = 
     max |step(u) - u| <= rtol max |u|. Time marching converges to the same state at the rate
     of the slowest mode, ~(nu dt / dx^2) (2 pi dx / L)^2 per step; GMRES's count depends on the
     spectrum's relative spread, not on dt (phi = 0.343, 9^3 cells, nu dt / dx^2 = 1e-4: 112 +
-    135 products, against ~10^5 marching steps). Returns (u, {"residual", "newton", "products"}).
+    135 products, against ~10^5 marching steps; restarted every 200 at 32^3 cells it stalled:
+    4000 products without reaching 1e-10). Returns (u, {"residual", "newton", "products"}).
     """
     import scipy.sparse.linalg as sla
 
