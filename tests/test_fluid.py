@@ -137,6 +137,26 @@ def test_predictor_equals_point_by_point_reference(periodic):
         np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=0, atol=1e-12)
 
 
+def test_adaptive_advection_substeps_equal_the_fixed_count_they_choose():
+    """advection_cfl > 0: ceil(CFL / advection_cfl) sub-steps (at most advection_substeps),
+    the same field as that fixed count to round-off; a slow field takes one sub-step (the
+    plain update), a fast one is held at the maximum."""
+    g = Grid((6, 7, 5), 0.1, periodic=(True, False, True))
+    u = _random_field(g, 5)
+    umax = float(max(jnp.max(jnp.abs(c)) for c in u))
+    nu, dt = 0.02, 0.02
+    cfl = umax * dt / g.dx
+    for target, fixed in ((cfl / 2.5, 3), (cfl * 2.0, 1), (cfl / 40.0, 8)):
+        got = jax.jit(lambda u, t=target: ns.predictor(u, g, nu, dt, advection_substeps=8, advection_cfl=t))(u)
+        want = ns.predictor(u, g, nu, dt, advection_substeps=fixed)
+        for a, b in zip(got, want):
+            np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=0, atol=1e-12)
+    # and it is not the one-sub-step field when it sub-cycles
+    one = ns.predictor(u, g, nu, dt)
+    three = ns.predictor(u, g, nu, dt, advection_substeps=8, advection_cfl=cfl / 2.5)
+    assert max(float(jnp.max(jnp.abs(a - b))) for a, b in zip(one, three)) > 1e-6
+
+
 @pytest.mark.parametrize("periodic", [(False, False, False), (True, False, True)])
 def test_stress_density_equals_point_by_point_reference(periodic):
     """rho (nu lap U - grad p) at the centres from the padded fields against the

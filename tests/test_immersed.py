@@ -112,16 +112,19 @@ def test_cfl_guard_stops_with_time_cause_and_setting(immersed, tmp_path):
         assert run.checkpoint_time == 0.0
 
 
-def test_cfl_guard_bounds_one_advective_substep(immersed, tmp_path):
+@pytest.mark.parametrize("adaptive", [0.0, 0.5])
+def test_cfl_guard_bounds_one_advective_substep(immersed, tmp_path, adaptive):
     """max_cfl bounds the CFL of one advective update: with the advection sub-cycled
-    4x a run whose step CFL exceeds max_cfl (and stopped under the old, per-step rule)
-    goes through, and its recorded step CFL stays below 4 max_cfl."""
+    4x (a fixed count, or adaptive at CFL 0.5 per sub-step) a run whose step CFL exceeds
+    max_cfl (and stopped under the old, per-step rule) goes through, and its recorded
+    step CFL stays below 4 max_cfl."""
     cfg, path, res = immersed
     with io.open_run(path) as f:
         c = float(np.max(f.series("cfl")[1]))
     lim = 0.5 * c
     run = config.from_dict(config.deep_update(TINY, {"initial": {"packing": str(path)},
-                                                     "fluid": {"max_cfl": lim, "advection_substeps": 4}}))
+                                                     "fluid": {"max_cfl": lim, "advection_substeps": 4,
+                                                               "advection_cfl": adaptive}}))
     out = tmp_path / "s.h5"
     simulate(run, out, progress=False)
     with io.open_run(out) as f:

@@ -170,7 +170,9 @@ def validate_fluid(s: Sections) -> None:
                  "false with ib_forcing 'implicit'")
     _require(fl.force_timing in ("start", "end"), "fluid.force_timing", fl.force_timing,
              "'start' (cfdemSolverIB) or 'end' (fluid/ib_step.py)")
-    _require(1 <= fl.advection_substeps <= 16, "fluid.advection_substeps", fl.advection_substeps, "in [1, 16]")
+    _require(1 <= fl.advection_substeps <= 64, "fluid.advection_substeps", fl.advection_substeps, "in [1, 64]")
+    _require(fl.advection_cfl == 0 or 0.05 <= fl.advection_cfl <= 1.0, "fluid.advection_cfl", fl.advection_cfl,
+             "0 (a fixed count) or in [0.05, 1] (the CFL of one adaptive advective sub-step)")
     _require(1 <= fl.substeps <= fl.coupling_interval, "fluid.substeps", fl.substeps,
              f"in [1, fluid.coupling_interval = {fl.coupling_interval}]")
     _require(0 < fl.max_cfl <= 5.0, "fluid.max_cfl", fl.max_cfl,

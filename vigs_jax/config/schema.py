@@ -151,13 +151,15 @@ class Fluid:
     ib_sigma_ref; fluid/ib.py correct_velocity_consistent) or "implicit" (that
     relaxation's rate as an implicit penalisation solved with the pressure, by
     ib_solver_iterations preconditioned CG iterations; fluid/ib_implicit.py);
-    advection_substeps:
-    the advective update sub-cycled n times per fluid step (fluid/navier_stokes.py
-    predictor); force_timing: "start" (cfdemSolverIB: the force held over an
-    interval is the previous fluid step's) or "end" (the force of the fluid step
-    just taken at the spheres' current motion; fluid/ib_step.py); max_cfl: the run stops when
-    the CFL of one advective update, max|u| dt_f / (advection_substeps dx), exceeds it; field_rate: fluid-field snapshots per second [Hz]
-    (0 = none).
+    advection_substeps: the advective update sub-cycled n times per fluid step
+    (fluid/navier_stokes.py predictor); advection_cfl: > 0 makes that count adaptive,
+    ceil(max|u| dt_f / (dx advection_cfl)) sub-steps per fluid step, at most
+    advection_substeps (0: always advection_substeps); force_timing: "start"
+    (cfdemSolverIB: the force held over an interval is the previous fluid step's) or
+    "end" (the force of the fluid step just taken at the spheres' current motion;
+    fluid/ib_step.py); max_cfl: the run stops when the CFL of one advective update,
+    max|u| dt_f / (advection_substeps dx), exceeds it; field_rate: fluid-field
+    snapshots per second [Hz] (0 = none).
     """
 
     enabled: bool = False
@@ -172,6 +174,7 @@ class Fluid:
     ib_sigma_ref: float = 0.035
     ib_solver_iterations: int = 10
     advection_substeps: int = 1
+    advection_cfl: float = 0.0
     force_timing: str = "start"
     max_cfl: float = 1.0
     field_rate: float = 0.0

@@ -75,7 +75,8 @@ class FluidScene:
       substeps: fluid steps per coupling interval.
       ib_forcing, ib_sigma_ref, ib_solver_iterations: the immersed-boundary correction
         (fluid/ib_step.py; the last: PCG iterations of "implicit").
-      advection_substeps: sub-cycles of the advective update per fluid step.
+      advection_substeps: sub-cycles of the advective update per fluid step (the most, when
+        advection_cfl > 0: then ceil(CFL / advection_cfl) of them).
       force_timing: "start" or "end" (fluid/ib_step.py ib_fluid_step).
       max_cfl: CFL guard on one advective sub-step (the step's CFL / advection_substeps).
     """
@@ -92,6 +93,7 @@ class FluidScene:
     ib_sigma_ref: float = 0.035
     ib_solver_iterations: int = 10
     advection_substeps: int = 1
+    advection_cfl: float = 0.0
     force_timing: str = "start"
 
 

@@ -102,7 +102,8 @@ def geometry(grid: Grid, x, v, w, radius: float, s_wall, n_free: int | None = No
 def ib_fluid_step(grid: Grid, h: Hydro, x, v, w, radius: float, rho, nu, dt, n_force=None, body=None,
                   ddt_voidfraction: bool = False, iterations: int = 1, forcing: str = "cfdem",
                   sigma_ref: float = ib.SIGMA_REF, advection_substeps: int = 1, geom: Geometry | None = None,
-                  force_timing: str = "start", solver_iterations: int = 10, n_free: int | None = None) -> Hydro:
+                  force_timing: str = "start", solver_iterations: int = 10, n_free: int | None = None,
+                  advection_cfl: float = 0.0) -> Hydro:
     """One fluid step with immersed spheres (steps 1-5 of the module docstring).
 
     Args:
@@ -118,7 +119,7 @@ def ib_fluid_step(grid: Grid, h: Hydro, x, v, w, radius: float, rho, nu, dt, n_f
         "cfdem_full" (passes after the first re-impose the fully covered faces
         only: the projection's leak without a second blend) and
         "consistent_body" (the consistent blend's rate from the body's speed).
-      advection_substeps: see :func:`~vigs_jax.fluid.navier_stokes.predictor`.
+      advection_substeps, advection_cfl: see :func:`~vigs_jax.fluid.navier_stokes.predictor`.
       geom: the spheres' :class:`Geometry` if already built (fluid sub-steps).
       force_timing: "start" (cfdemSolverIB: the force from the fields at the step's
         start, i.e. the previous step's answer to the spheres' previous motion) or
@@ -159,7 +160,8 @@ def ib_fluid_step(grid: Grid, h: Hydro, x, v, w, radius: float, rho, nu, dt, n_f
     cov_f = jax.tree_util.tree_map(lambda q: q[:n], cov)
     if force_timing == "start":
         f, t = ib.hydro_force(grid, cov_f, h.u, h.p, rho, nu, pu)
-    u, p = navier_stokes.step(h.u, grid, solve, nu, dt, body, pu=pu, advection_substeps=advection_substeps)
+    u, p = navier_stokes.step(h.u, grid, solve, nu, dt, body, pu=pu, advection_substeps=advection_substeps,
+                              advection_cfl=advection_cfl)
     source = (alpha - h.alpha) / dt if ddt_voidfraction else None
     u2, impulse = u, 0.0
     if forcing == "implicit":

@@ -20,7 +20,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from .grid import Grid, enforce_walls, laplacian_velocity, padded_velocity, view, window
+from .grid import Grid, enforce_walls, laplacian_velocity, max_abs, padded_velocity, view, window
 from .pressure import project
 
 
@@ -96,7 +96,7 @@ def advection(u, grid: Grid, vmax=None, pu=None) -> tuple:
 
 
 def predictor(u, grid: Grid, nu, dt, body=None, cfl_cap=CFL_CAP, inertia: bool = True, pu=None,
-              advection_substeps: int = 1) -> tuple:
+              advection_substeps: int = 1, advection_cfl: float = 0.0) -> tuple:
     """u* = u + dt (advection + nu lap(u) + body); wall faces kept at zero.
 
     Args:
@@ -118,10 +118,29 @@ def predictor(u, grid: Grid, nu, dt, body=None, cfl_cap=CFL_CAP, inertia: bool =
         rises to n cfl_cap and the jets through the layer's holes (CFL 0.5-1.5
         at Table I's step) are transported instead of clipped. Measured on the
         immersed demo bed: no effect on its energy (docs/coupling_factors.md).
+      advection_cfl: > 0: the count is adaptive, m = ceil(max|u| dt / (dx advection_cfl))
+        sub-steps of dt / m, at most ``advection_substeps`` (a loop of that length whose
+        steps past m are skipped; under vmap both branches run, i.e. always the maximum):
+        the layer's jets need 8-16 sub-steps during its up-stroke and one the rest of
+        the cycle. 0 (default): exactly ``advection_substeps``.
     """
     pu = padded_velocity(u, grid) if pu is None else pu
     n = advection_substeps
-    if inertia and n > 1:
+    if inertia and n > 1 and advection_cfl > 0:
+        c0 = max_abs(*u) * dt / grid.dx
+        m = jnp.clip(jnp.ceil(c0 / advection_cfl), 1, n)
+        h = dt / m
+        cap = None if cfl_cap is None else cfl_cap * grid.dx / h
+
+        def sub(k, w):
+            def go(w):
+                a = advection(w, grid, cap)
+                return enforce_walls(tuple(w[c] + h * a[c] for c in range(3)), grid)
+            return jax.lax.cond(k < m, go, lambda w: w, w)
+
+        w = jax.lax.fori_loop(0, n, sub, tuple(u))
+        adv = tuple((w[c] - u[c]) / dt for c in range(3))
+    elif inertia and n > 1:
         # adv = (u_n - u) / dt after n sub-steps, so that u + dt adv is the sub-cycled field
         h = dt / n
         cap = None if cfl_cap is None else cfl_cap * grid.dx / h
@@ -144,7 +163,9 @@ def predictor(u, grid: Grid, nu, dt, body=None, cfl_cap=CFL_CAP, inertia: bool =
     return enforce_walls(tuple(new), grid)
 
 
-def step(u, grid: Grid, solve, nu, dt, body=None, cfl_cap=CFL_CAP, pu=None, advection_substeps: int = 1):
+def step(u, grid: Grid, solve, nu, dt, body=None, cfl_cap=CFL_CAP, pu=None, advection_substeps: int = 1,
+         advection_cfl: float = 0.0):
     """One projection step: returns (u_{n+1}, p) with p the kinematic pressure [m^2/s^2]."""
-    u_star = predictor(u, grid, nu, dt, body, cfl_cap, pu=pu, advection_substeps=advection_substeps)
+    u_star = predictor(u, grid, nu, dt, body, cfl_cap, pu=pu, advection_substeps=advection_substeps,
+                       advection_cfl=advection_cfl)
     return project(u_star, grid, solve, dt)

@@ -131,7 +131,7 @@ class CoupledModel:
                                  geom=geom, ddt_voidfraction=fl.ddt_voidfraction, iterations=fl.ib_iterations,
                                  forcing=fl.ib_forcing, sigma_ref=fl.ib_sigma_ref,
                                  advection_substeps=fl.advection_substeps, force_timing=fl.force_timing,
-                                 solver_iterations=fl.ib_solver_iterations)
+                                 solver_iterations=fl.ib_solver_iterations, advection_cfl=fl.advection_cfl)
 
         out = sub(state.fluid)
         if m > 1:
