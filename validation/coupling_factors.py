@@ -77,6 +77,9 @@ POINTS.update({"imp_c15": {"fluid": dict(_IMP)}, "imp_c5": {"fluid": {**_IMP, "c
 _IMP8 = {"ib_forcing": "implicit", "advection_substeps": 8, "max_cfl": 1.0, "ib_solver_iterations": 3}
 POINTS.update({"imp8_c15": {"fluid": dict(_IMP8)}, "imp8_c5": {"fluid": {**_IMP8, "coupling_interval": 5}},
                "imp8_c5_dt5e-6": {"fluid": {**_IMP8, "coupling_interval": 5}, "time": {"dt": 5e-6}}})
+# the same with the sub-step count adaptive (fluid.advection_cfl: ceil(CFL / 0.5), at most 16)
+_IMPA = {**_IMP8, "advection_substeps": 16, "advection_cfl": 0.5}
+POINTS.update({"impa_c15": {"fluid": dict(_IMPA)}, "impa_c5": {"fluid": {**_IMPA, "coupling_interval": 5}}})
 CONSISTENT_REF = "cons_c5_dt5e-6"
 NOISE = ("c15", "c5", "cons_c15", "cons_c5")
 
@@ -151,6 +154,8 @@ WHAT = {
     "imp8_c15": "imp3_c15 with the advection sub-cycled 8x, guard at CFL 1 per sub-step",
     "imp8_c5": "imp8_c15 at dt_f = 5e-5 s", "imp8_c5_dt5e-6": "imp8_c15 at dt_f = 2.5e-5 s (DEM dt 5e-6 s)",
     "imp_c5_dt5e-6": "imp_c15 at dt_f = 2.5e-5 s (DEM dt 5e-6 s)",
+    "impa_c15": "imp8_c15 with the sub-step count adaptive, ceil(CFL / 0.5) up to 16",
+    "impa_c5": "impa_c15 at dt_f = 5e-5 s",
     "c15_sub3": "fluid in 3 sub-steps per interval (fluid time error removed, coupling lag kept)",
     "c15_ib2": "2 correction + projection passes (blend applied twice)",
     "c15_adv3": "advection sub-cycled 3x (advective cap 0.5 -> 1.5)",

@@ -74,8 +74,10 @@ def main(argv=None) -> int:
 
 
 def write_doc(rows, path) -> None:
-    """The K(nu dt_f / dx^2) table, one row per (phi, d/dx, blend, passes)."""
-    keyf = lambda r: (r["phi"], round(r["d_over_dx"]), r["forcing"], r.get("sigma_ref") or 0, r["passes"])  # noqa: E731
+    """The K(nu dt_f / dx^2) table, one row per (phi, d/dx, blend, passes); "steady": the step
+    map's fixed point (--steady), the others 12 relaxation times of marching."""
+    keyf = lambda r: (r["phi"], round(r["d_over_dx"]), r["forcing"] + (", steady" if r.get("steady") else ""),  # noqa: E731
+                      r.get("sigma_ref") or 0, r["passes"])
     visc = sorted({r["visc_number"] for r in rows})
     groups = {}
     for r in rows:
