@@ -161,9 +161,13 @@ def cmd_validate(args) -> int:
     fl = cfg.scene.fluid
     if fl is not None:
         dt_f = float(cfg.params.dt) * fl.coupling_interval
+        ib_text = (f"IB '{fl.ib_forcing}' ({fl.ib_solver_iterations} PCG iterations)" if fl.ib_forcing == "implicit"
+                   else f"IB '{fl.ib_forcing}', {fl.ib_iterations} pass(es)")
+        adv = (f"up to {fl.advection_substeps} advective sub-steps at CFL {fl.advection_cfl:g} each"
+               if fl.advection_cfl > 0 else f"{fl.advection_substeps} advective sub-step(s)")
         print(f"  immersed: grid {'x'.join(map(str, fl.shape))} cells of {fl.dx:g} m (d/{cfg.fluid.cells_per_diameter}), "
-              f"dt_f = {dt_f:g} s ({fl.coupling_interval} DEM steps), {fl.ib_iterations} IB pass(es), "
-              f"CFL guard {fl.max_cfl:g} x {fl.advection_substeps} advective sub-step(s)")
+              f"dt_f = {dt_f:g} s ({fl.coupling_interval} DEM steps), {ib_text}, {adv}, "
+              f"CFL guard {fl.max_cfl:g} per sub-step")
     print(layer_line(cfg) or "  no vibrating layer")
     return 0
 
