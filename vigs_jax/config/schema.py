@@ -154,7 +154,8 @@ class Fluid:
     advection_substeps: the advective update sub-cycled n times per fluid step
     (fluid/navier_stokes.py predictor); advection_cfl: > 0 makes that count adaptive,
     ceil(max|u| dt_f / (dx advection_cfl)) sub-steps per fluid step, at most
-    advection_substeps (0: always advection_substeps); force_timing: "start"
+    advection_substeps (0: always advection_substeps; a fixed count is unrolled, so its
+    compile time grows with it, the adaptive loop's does not); force_timing: "start"
     (cfdemSolverIB: the force held over an interval is the previous fluid step's) or
     "end" (the force of the fluid step just taken at the spheres' current motion;
     fluid/ib_step.py); max_cfl: the run stops when the CFL of one advective update,
