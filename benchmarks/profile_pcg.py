@@ -29,13 +29,10 @@ def transposed_solver(grid, dtype):
     import jax.numpy as jnp
     import numpy as np
 
-    from vigs_jax.fluid.pressure import laplacian_matrices
+    from vigs_jax.fluid.pressure import inverse_spectrum, laplacian_matrices
 
-    cutoff = 1e-10 * 12.0 / grid.dx**2
     lam, vec = zip(*map(np.linalg.eigh, laplacian_matrices(grid)))
-    total = lam[0][:, None, None] + lam[1][None, :, None] + lam[2][None, None, :]
-    with np.errstate(divide="ignore"):
-        inv = np.where(np.abs(total) > cutoff, 1.0 / total, 0.0).astype(dtype)
+    inv = inverse_spectrum(lam, grid, dtype)
     inv_t = np.ascontiguousarray(inv.transpose(1, 0, 2))
     fwd = [np.ascontiguousarray(v.T).astype(dtype) for v in vec]
     back = [v.astype(dtype) for v in vec]
@@ -63,9 +60,8 @@ def folded_solver(grid, dtype):
     import jax.numpy as jnp
     import numpy as np
 
-    from vigs_jax.fluid.pressure import laplacian_matrices
+    from vigs_jax.fluid.pressure import inverse_spectrum, laplacian_matrices
 
-    cutoff = 1e-10 * 12.0 / grid.dx**2
     lams, ws = [], []
     for m in laplacian_matrices(grid):
         h = m.shape[0] // 2
@@ -74,9 +70,7 @@ def folded_solver(grid, dtype):
         ld, vd = np.linalg.eigh(m[:h, :h] - m[:h, h:] @ j)
         lams.append(np.concatenate([ls, ld]))
         ws.append(np.stack([vs, vd]) / np.sqrt(2.0))
-    total = lams[0][:, None, None] + lams[1][None, :, None] + lams[2][None, None, :]
-    with np.errstate(divide="ignore"):
-        inv = np.where(np.abs(total) > cutoff, 1.0 / total, 0.0).astype(dtype)
+    inv = inverse_spectrum(lams, grid, dtype)
     fwd = [np.ascontiguousarray(np.swapaxes(w, 1, 2)).astype(dtype) for w in ws]
     back = [w.astype(dtype) for w in ws]
     hi = jax.lax.Precision.HIGHEST

@@ -164,9 +164,9 @@ def ib_fluid_step(grid: Grid, h: Hydro, x, v, w, radius: float, rho, nu, dt, n_f
                               advection_cfl=advection_cfl)
     source = (alpha - h.alpha) / dt if ddt_voidfraction else None
     u2, impulse = u, 0.0
+    visc = nu * dt / grid.dx**2
     if forcing == "implicit":
         c_free, c_fixed = geom.split
-        visc = nu * dt / grid.dx**2
         u_b = ib.correct_velocity_consistent(u, grid, c_free, visc, dt, sigma_ref)
         u_c, beta = ib_implicit.penalised_velocity(u_b, grid, c_fixed, visc, dt, sigma_ref)
         u2, phi, g, _ = ib_implicit.weighted_projection(u_c, beta, grid, solve, dt, solver_iterations)
@@ -182,8 +182,7 @@ def ib_fluid_step(grid: Grid, h: Hydro, x, v, w, radius: float, rho, nu, dt, n_f
             # recomputes it there; 164-169 against 177-189 ms per d/8 step, side by side
             if forcing.startswith("consistent"):
                 rate = "body" if forcing == "consistent_body" else "slip"
-                u_c = ib.correct_velocity_consistent(u2, grid, coeffs, nu * dt / grid.dx**2, dt, sigma_ref,
-                                                     iterations, rate)
+                u_c = ib.correct_velocity_consistent(u2, grid, coeffs, visc, dt, sigma_ref, iterations, rate)
             elif forcing == "cfdem_full" and k > 0:
                 # later passes re-impose the fully covered faces only (the leak, not the blend)
                 u_c = ib.correct_velocity(u2, grid, tuple((jnp.where(t >= 1.0, t, 0.0), jnp.where(t >= 1.0, r, 0.0))

@@ -126,28 +126,24 @@ def predictor(u, grid: Grid, nu, dt, body=None, cfl_cap=CFL_CAP, inertia: bool =
     """
     pu = padded_velocity(u, grid) if pu is None else pu
     n = advection_substeps
-    if inertia and n > 1 and advection_cfl > 0:
-        c0 = max_abs(*u) * dt / grid.dx
-        m = jnp.clip(jnp.ceil(c0 / advection_cfl), 1, n)
+    if inertia and n > 1:
+        # adv = (u_m - u) / dt after m sub-steps, so that u + dt adv is the sub-cycled field
+        m = n
+        if advection_cfl > 0:
+            m = jnp.clip(jnp.ceil(max_abs(*u) * dt / grid.dx / advection_cfl), 1, n)
         h = dt / m
         cap = None if cfl_cap is None else cfl_cap * grid.dx / h
 
-        def sub(k, w):
-            def go(w):
-                a = advection(w, grid, cap)
-                return enforce_walls(tuple(w[c] + h * a[c] for c in range(3)), grid)
-            return jax.lax.cond(k < m, go, lambda w: w, w)
+        def sub(w, pw=None):
+            a = advection(w, grid, cap, pw)
+            return enforce_walls(tuple(w[c] + h * a[c] for c in range(3)), grid)
 
-        w = jax.lax.fori_loop(0, n, sub, tuple(u))
-        adv = tuple((w[c] - u[c]) / dt for c in range(3))
-    elif inertia and n > 1:
-        # adv = (u_n - u) / dt after n sub-steps, so that u + dt adv is the sub-cycled field
-        h = dt / n
-        cap = None if cfl_cap is None else cfl_cap * grid.dx / h
-        w = u
-        for k in range(n):
-            a = advection(w, grid, cap, pu if k == 0 else None)
-            w = enforce_walls(tuple(w[c] + h * a[c] for c in range(3)), grid)
+        w = sub(u, pu)  # m >= 1: the first sub-step always runs, on the padding already built
+        if advection_cfl > 0:
+            w = jax.lax.fori_loop(1, n, lambda k, w: jax.lax.cond(k < m, sub, lambda w: w, w), w)
+        else:
+            for _ in range(n - 1):
+                w = sub(w)
         adv = tuple((w[c] - u[c]) / dt for c in range(3))
     elif inertia:
         adv = advection(u, grid, None if cfl_cap is None else cfl_cap * grid.dx / dt, pu)

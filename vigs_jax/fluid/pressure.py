@@ -39,6 +39,20 @@ def laplacian_matrices(grid: Grid) -> list[np.ndarray]:
     return mats
 
 
+def inverse_spectrum(lams, grid: Grid, dtype) -> np.ndarray:
+    """1 / (lam_0 + lam_1 + lam_2) over the grid from the three axes' 1-D eigenvalues
+    [m^2], 0 on the null space (|sum| below the cutoff)."""
+    # Cutoff relative to the spectrum: jax-cfd's default (10 eps, absolute) keeps
+    # the round-off "zero" eigenvalue of the closed box (~1e-16 |lambda_max|) and
+    # inverts it, amplifying the rhs's round-off mean into a divergence residual
+    # of ~1e-5 (measured on a 20x40x20 box). The smallest true eigenvalue is
+    # ~(pi/2n)^2/3 of the largest, 3e-5 at n = 160, far above this cutoff.
+    cutoff = 1e-10 * 12.0 / grid.dx**2
+    total = lams[0][:, None, None] + lams[1][None, :, None] + lams[2][None, None, :]
+    with np.errstate(divide="ignore"):
+        return np.where(np.abs(total) > cutoff, 1.0 / total, 0.0).astype(dtype)
+
+
 @functools.lru_cache(maxsize=32)
 def poisson_solver(grid: Grid, dtype: str):
     """A function ``rhs (shape) -> p (shape)`` solving lap(p) = rhs (mean-free p).
@@ -58,16 +72,8 @@ def poisson_solver(grid: Grid, dtype: str):
     function and a dense least-squares solve.
     """
     dtype = np.dtype(dtype)
-    # Cutoff relative to the spectrum: jax-cfd's default (10 eps, absolute) keeps
-    # the round-off "zero" eigenvalue of the closed box (~1e-16 |lambda_max|) and
-    # inverts it, amplifying the rhs's round-off mean into a divergence residual
-    # of ~1e-5 (measured on a 20x40x20 box). The smallest true eigenvalue is
-    # ~(pi/2n)^2/3 of the largest, 3e-5 at n = 160, far above this cutoff.
-    cutoff = 1e-10 * 12.0 / grid.dx**2
     lam, vec = zip(*map(np.linalg.eigh, laplacian_matrices(grid)))
-    total = lam[0][:, None, None] + lam[1][None, :, None] + lam[2][None, None, :]
-    with np.errstate(divide="ignore"):
-        inv = np.where(np.abs(total) > cutoff, 1.0 / total, 0.0).astype(dtype)
+    inv = inverse_spectrum(lam, grid, dtype)
     # numpy constants: embedded in whatever program first calls the solver
     fwd = [np.ascontiguousarray(v.T).astype(dtype) for v in vec]
     back = [v.astype(dtype) for v in vec]
