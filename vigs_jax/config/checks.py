@@ -168,6 +168,14 @@ def validate_fluid(s: Sections) -> None:
                  "1 with ib_forcing 'implicit' (it solves the correction with the pressure in one pass)")
         _require(not fl.ddt_voidfraction, "fluid.ddt_voidfraction", fl.ddt_voidfraction,
                  "false with ib_forcing 'implicit'")
+    _require(fl.layer in ("spheres", "porous"), "fluid.layer", fl.layer,
+             "'spheres' (resolved) or 'porous' (a Darcy-Forchheimer slab, fluid/porous.py)")
+    if fl.layer == "porous":
+        _require(s.scene.wall.enabled, "fluid.layer", fl.layer, "'spheres' unless scene.wall.enabled (no layer)")
+        _require(fl.ib_forcing == "implicit", "fluid.ib_forcing", fl.ib_forcing,
+                 "'implicit' with fluid.layer 'porous' (the slab's resistance is solved with the pressure)")
+    _require(len(fl.layer_ergun) == 2 and all(0 < k < 1e4 for k in fl.layer_ergun), "fluid.layer_ergun",
+             fl.layer_ergun, "two constants (A, B) in (0, 1e4) (Ergun: 150, 1.75)")
     _require(fl.force_timing in ("start", "end"), "fluid.force_timing", fl.force_timing,
              "'start' (cfdemSolverIB) or 'end' (fluid/ib_step.py)")
     _require(1 <= fl.advection_substeps <= 64, "fluid.advection_substeps", fl.advection_substeps, "in [1, 64]")

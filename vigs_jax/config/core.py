@@ -169,9 +169,18 @@ def _fluid_scene(s: Sections) -> FluidScene | None:
     c = s.scene.container
     nxz = int(math.ceil(2.0 * c.radius / dx - 1e-6))
     ny = int(round(c.height / dx))
+    porous = {}
+    if fl.layer == "porous":
+        from ..dem.geometry import wall_layer_sites
+        from ..fluid.porous import ergun_coefficients, layer_porosity
+
+        d = s.scene.particles.diameter
+        eps = layer_porosity(wall_layer_sites(c.radius, d), c.radius, d)
+        darcy, forch = ergun_coefficients(eps, d, *fl.layer_ergun)
+        porous = dict(layer="porous", layer_porosity=eps, layer_darcy=darcy, layer_forch=forch)
     return FluidScene(shape=(nxz, ny, nxz), dx=dx, origin=(-0.5 * nxz * dx, 0.0, -0.5 * nxz * dx),
                       coupling_interval=fl.coupling_interval, ddt_voidfraction=fl.ddt_voidfraction,
                       ib_iterations=fl.ib_iterations, max_cfl=fl.max_cfl, substeps=fl.substeps,
                       ib_forcing=fl.ib_forcing, ib_sigma_ref=fl.ib_sigma_ref,
                       ib_solver_iterations=fl.ib_solver_iterations, advection_substeps=fl.advection_substeps, force_timing=fl.force_timing,
-                      advection_cfl=fl.advection_cfl)
+                      advection_cfl=fl.advection_cfl, **porous)

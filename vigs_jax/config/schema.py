@@ -160,7 +160,10 @@ class Fluid:
     "end" (the force of the fluid step just taken at the spheres' current motion;
     fluid/ib_step.py); max_cfl: the run stops when the CFL of one advective update,
     max|u| dt_f / (advection_substeps dx), exceeds it; field_rate: fluid-field
-    snapshots per second [Hz] (0 = none).
+    snapshots per second [Hz] (0 = none); layer: how the liquid sees the vibrating
+    layer, "spheres" (resolved immersed spheres) or "porous" (a slab of the layer's
+    thickness and porosity moving with it, Darcy-Forchheimer resistance with Ergun's
+    constants layer_ergun = (A, B); fluid/porous.py; needs ib_forcing "implicit").
     """
 
     enabled: bool = False
@@ -179,6 +182,8 @@ class Fluid:
     force_timing: str = "start"
     max_cfl: float = 1.0
     field_rate: float = 0.0
+    layer: str = "spheres"
+    layer_ergun: tuple[float, float] = (150.0, 1.75)
 
 
 @_section

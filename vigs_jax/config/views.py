@@ -79,6 +79,8 @@ class FluidScene:
         advection_cfl > 0: then ceil(CFL / advection_cfl) of them).
       force_timing: "start" or "end" (fluid/ib_step.py ib_fluid_step).
       max_cfl: CFL guard on one advective sub-step (the step's CFL / advection_substeps).
+      layer: "spheres" or "porous" (fluid/porous.py); layer_porosity [1], layer_darcy D
+        [1/m^2], layer_forch F [1/m]: the porous slab's (Ergun's coefficients; 0 for "spheres").
     """
 
     shape: tuple
@@ -95,6 +97,10 @@ class FluidScene:
     advection_substeps: int = 1
     advection_cfl: float = 0.0
     force_timing: str = "start"
+    layer: str = "spheres"
+    layer_porosity: float = 1.0
+    layer_darcy: float = 0.0
+    layer_forch: float = 0.0
 
 
 class Params(NamedTuple):

@@ -20,7 +20,8 @@ def wall_layer_sites(cyl_radius: float, d: float) -> np.ndarray:
     layer is rigid and layer-layer pairs carry no contact.
     """
     r_max = cyl_radius - d / 2
-    n = int(np.ceil(r_max / d)) + 2
+    # the lattice's rhombus |i|, |j| <= n holds the disc r <= n d sqrt(3)/2 only
+    n = int(np.ceil(r_max / d * 2.0 / np.sqrt(3.0))) + 2
     i, j = np.meshgrid(np.arange(-n, n + 1), np.arange(-n, n + 1), indexing="ij")
     x = (i + 0.5 * j) * d
     z = j * (np.sqrt(3.0) / 2.0) * d

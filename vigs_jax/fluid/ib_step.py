@@ -30,7 +30,7 @@ import jax
 import jax.numpy as jnp
 from jax_md import dataclasses
 
-from . import ib, ib_implicit, navier_stokes
+from . import ib, ib_implicit, navier_stokes, porous
 from .grid import Grid, max_abs, padded_velocity
 from .pressure import poisson_solver, project
 
@@ -103,7 +103,7 @@ def ib_fluid_step(grid: Grid, h: Hydro, x, v, w, radius: float, rho, nu, dt, n_f
                   ddt_voidfraction: bool = False, iterations: int = 1, forcing: str = "cfdem",
                   sigma_ref: float = ib.SIGMA_REF, advection_substeps: int = 1, geom: Geometry | None = None,
                   force_timing: str = "start", solver_iterations: int = 10, n_free: int | None = None,
-                  advection_cfl: float = 0.0) -> Hydro:
+                  advection_cfl: float = 0.0, slab=None) -> Hydro:
     """One fluid step with immersed spheres (steps 1-5 of the module docstring).
 
     Args:
@@ -133,6 +133,8 @@ def ib_fluid_step(grid: Grid, h: Hydro, x, v, w, radius: float, rho, nu, dt, n_f
         because touching ones seal liquid pockets whose volume their relative motion changes:
         with them in it, the bed's first steps stopped on overlaps within 1.3 ms).
       n_free: the leading spheres that move freely (forcing "implicit"; default ``n_force``).
+      slab: a :class:`~vigs_jax.fluid.porous.Slab` (the layer as a moving porous slab) whose
+        Darcy-Forchheimer resistance joins the implicit penalisation (forcing "implicit" only).
       iterations: correction + projection passes (multi-direct forcing, Luo et al.
         2007). One pass (cfdemSolverIB, the default) leaves the projection's leak
         through the spheres: at d/dx = 8 the force on a sphere of a simple cubic
@@ -150,6 +152,9 @@ def ib_fluid_step(grid: Grid, h: Hydro, x, v, w, radius: float, rho, nu, dt, n_f
         raise ValueError(f"forcing 'implicit' solves the correction with the pressure in one pass and has no "
                          f"d(alpha)/dt source: iterations = {iterations} (must be 1), "
                          f"ddt_voidfraction = {ddt_voidfraction} (must be False)")
+    if slab is not None and forcing != "implicit":
+        raise ValueError(f"a porous slab is solved with the implicit penalisation: forcing = {forcing!r} "
+                         f"(must be 'implicit')")
     solve = poisson_solver(grid, str(x.dtype))
     n = x.shape[0] if n_force is None else n_force
     if geom is None:
@@ -169,6 +174,8 @@ def ib_fluid_step(grid: Grid, h: Hydro, x, v, w, radius: float, rho, nu, dt, n_f
         c_free, c_fixed = geom.split
         u_b = ib.correct_velocity_consistent(u, grid, c_free, visc, dt, sigma_ref)
         u_c, beta = ib_implicit.penalised_velocity(u_b, grid, c_fixed, visc, dt, sigma_ref)
+        if slab is not None:
+            u_c, beta = porous.penalise(u_c, beta, grid, slab, u_b, nu, dt)
         u2, phi, g, _ = ib_implicit.weighted_projection(u_c, beta, grid, solve, dt, solver_iterations)
         p = p + phi
         # what the solids put in: the penalty and the pressure they withheld, dt (1 - beta) grad(phi)

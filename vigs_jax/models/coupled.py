@@ -8,8 +8,9 @@ on the free spheres, with buoyancy, as external loads held over the next
 ``coupling_interval`` DEM steps. The DEM never sees the fluid: it gets loads.
 
 The layer spheres are immersed boundaries moving with the layer, so the
-vibrating wall is permeable to the liquid; the side wall is a static immersed
-boundary. Guards: fluid CFL above ``fluid.max_cfl`` and non-finite fields set
+vibrating wall is permeable to the liquid; or (``fluid.layer: porous``) the liquid
+sees the layer as a porous slab moving with it (fluid/porous.py) and only the free
+spheres are immersed boundaries. The side wall is a static immersed boundary. Guards: fluid CFL above ``fluid.max_cfl`` and non-finite fields set
 bits in the DEM state's error word (errors.py).
 """
 from __future__ import annotations
@@ -24,7 +25,7 @@ from jax_md import dataclasses
 from ..dem.model import DEMModel
 from ..dem.state import Capacities
 from ..errors import OVERFLOW, Error
-from ..fluid import ib
+from ..fluid import ib, porous
 from ..fluid.grid import Grid, divergence, max_abs, to_centers
 from ..fluid.ib_step import Hydro, buoyancy, fluid_fraction, geometry, ib_fluid_step
 
@@ -90,7 +91,7 @@ class CoupledModel:
         g, dt = self.grid, dem_state.pos.dtype
         zeros = jnp.zeros(g.shape, dt)
         s_wall = jnp.asarray(ib.cylinder_wall_fraction(g, self.scene.cyl_radius), dt)
-        x = self.dem.all_positions(dem_state.pos, dem_state.phase, params)
+        x = self._immersed(self.dem.all_positions(dem_state.pos, dem_state.phase, params))
         alpha = fluid_fraction(g, ib.cover(g, x, self.scene.radius), s_wall)
         n = self.scene.n_particles
         hydro = Hydro(u=(zeros, zeros, zeros), p=zeros, alpha=alpha, s_wall=s_wall,
@@ -115,12 +116,32 @@ class CoupledModel:
         """One DEM step under the held loads (no fluid step)."""
         return state.set(dem=self.dem.step(state.dem, params, self.loads(state, params)))
 
+    @property
+    def porous_layer(self) -> bool:
+        return self.scene.fluid.layer == "porous"
+
+    def _immersed(self, a):
+        """The rows of an (N + Nw, 3) array of free then layer spheres that are immersed
+        boundaries: all, or the free ones when the layer is a porous slab."""
+        return a[: self.scene.n_particles] if self.porous_layer else a
+
+    def layer_slab(self, dem_state, params):
+        """The layer as a :class:`~vigs_jax.fluid.porous.Slab` at the state's phase: its
+        spheres' extent y0 + y(t) +- d/2 and velocity (0, dy/dt, 0)."""
+        fl, dt = self.scene.fluid, dem_state.pos.dtype
+        y, vy = self.dem.wall_offset(dem_state.phase, params)
+        yc = self.scene.wall_height + y
+        r = self.scene.radius
+        return porous.Slab(y_lo=yc - r, y_hi=yc + r, v=jnp.stack([jnp.zeros((), dt), vy.astype(dt), jnp.zeros((), dt)]),
+                           darcy=fl.layer_darcy, forch=fl.layer_forch)
+
     def fluid_step(self, state: CoupledState, params) -> CoupledState:
         """One fluid step dt_f at the spheres' current motion (pure)."""
         d = state.dem
-        x, v, w = self.dem.all_motion(d, params)
+        x, v, w = (self._immersed(a) for a in self.dem.all_motion(d, params))
         fl = self.scene.fluid
         m = fl.substeps
+        slab = self.layer_slab(d, params) if self.porous_layer else None
         # the spheres are held over the sub-steps: their cells and coefficients once
         geom = geometry(self.grid, x, v, w, self.scene.radius, state.fluid.s_wall,
                         self.scene.n_particles if fl.ib_forcing == "implicit" else None)
@@ -131,7 +152,8 @@ class CoupledModel:
                                  geom=geom, ddt_voidfraction=fl.ddt_voidfraction, iterations=fl.ib_iterations,
                                  forcing=fl.ib_forcing, sigma_ref=fl.ib_sigma_ref,
                                  advection_substeps=fl.advection_substeps, force_timing=fl.force_timing,
-                                 solver_iterations=fl.ib_solver_iterations, advection_cfl=fl.advection_cfl)
+                                 solver_iterations=fl.ib_solver_iterations, advection_cfl=fl.advection_cfl,
+                                 slab=slab)
 
         out = sub(state.fluid)
         if m > 1:
