@@ -175,7 +175,7 @@ def ib_fluid_step(grid: Grid, h: Hydro, x, v, w, radius: float, rho, nu, dt, n_f
         u_b = ib.correct_velocity_consistent(u, grid, c_free, visc, dt, sigma_ref)
         u_c, beta = ib_implicit.penalised_velocity(u_b, grid, c_fixed, visc, dt, sigma_ref)
         if slab is not None:
-            u_c, beta = porous.penalise(u_c, beta, grid, slab, u_b, nu, dt)
+            u_c, beta = porous.penalise(u_c, beta, grid, slab, h.u, nu, dt)
         u2, phi, g, _ = ib_implicit.weighted_projection(u_c, beta, grid, solve, dt, solver_iterations)
         p = p + phi
         # what the solids put in: the penalty and the pressure they withheld, dt (1 - beta) grad(phi)

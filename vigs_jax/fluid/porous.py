@@ -19,7 +19,8 @@ F |U - v|) [1/s] (frac: the part of the face's control volume inside the slab, s
 moves smoothly through the cells) enters the implicit penalisation of fluid/ib_implicit.py,
 solved with the pressure: a steady state balances lam (U - v) against the pressure gradient
 whatever dt_f (an explicit or split drag would give lam / (1 + lam dt) instead; lam dt ~ 1 at
-Table I's step). |U - v| is taken from the predictor (one Picard linearisation per step).
+Table I's step). |U - v| is taken from the step's start field (one Picard linearisation per
+step, exact in a steady state).
 """
 from __future__ import annotations
 
@@ -94,8 +95,8 @@ def penalise(u_pen, beta, grid: Grid, slab: Slab, u_ref, nu, dt):
     """Add the slab's resistance to an implicit penalisation (fluid/ib_implicit.py).
 
     u_pen, beta: the penalised predictor beta U* + (1 - beta) v_s and beta = 1 / (1 + lam_s dt)
-    of the other solids (3 face arrays each); u_ref: the predictor U* (3 face arrays) whose
-    slip |U* - v| sets the Forchheimer rate. Returns (u_pen, beta) of the combined penalty
+    of the other solids (3 face arrays each); u_ref: the field (3 face arrays) whose slip
+    |u_ref - v| sets the Forchheimer rate (the step's start field). Returns (u_pen, beta) of the combined penalty
     U = (U* + dt lam_s v_s + dt lam v) / (1 + dt lam_s + dt lam); faces inside a solid
     (beta = 0) are left rigid.
     """
