@@ -84,7 +84,10 @@ POINTS.update({"impa_c15": {"fluid": dict(_IMPA)}, "impa_c5": {"fluid": {**_IMPA
 # slab's superficial speed, so the advection's sub-steps are adaptive (ceil(CFL / 0.5), up to 8)
 _POR = {**_IMP8, "layer": "porous", "advection_cfl": 0.5}
 POINTS.update({"por_c15": {"fluid": dict(_POR)}, "por_c5": {"fluid": {**_POR, "coupling_interval": 5}},
-               "por_c5_dt5e-6": {"fluid": {**_POR, "coupling_interval": 5}, "time": {"dt": 5e-6}}})
+               "por_c5_dt5e-6": {"fluid": {**_POR, "coupling_interval": 5}, "time": {"dt": 5e-6}},
+               # the slab's resistance 4x (the resolved touching layer's Darcy term is >= 4x Ergun's,
+               # validation/layer_permeability.py): does the bed feel the constants?
+               "por4x_c15": {"fluid": {**_POR, "layer_ergun": [600.0, 7.0]}}})
 CONSISTENT_REF = "cons_c5_dt5e-6"
 NOISE = ("c15", "c5", "cons_c15", "cons_c5")
 
@@ -162,7 +165,7 @@ WHAT = {
     "impa_c15": "imp8_c15 with the sub-step count adaptive, ceil(CFL / 0.5) up to 16",
     "impa_c5": "impa_c15 at dt_f = 5e-5 s",
     "por_c15": "the layer as a porous slab (Ergun), implicit, 3 PCG, adaptive sub-steps up to 8",
-    "por_c5": "por_c15 at dt_f = 5e-5 s", "por_c5_dt5e-6": "por_c15 at dt_f = 2.5e-5 s (DEM dt 5e-6 s)",
+    "por_c5": "por_c15 at dt_f = 5e-5 s", "por4x_c15": "por_c15 with Ergun's constants 4x (600, 7.0)", "por_c5_dt5e-6": "por_c15 at dt_f = 2.5e-5 s (DEM dt 5e-6 s)",
     "c15_sub3": "fluid in 3 sub-steps per interval (fluid time error removed, coupling lag kept)",
     "c15_ib2": "2 correction + projection passes (blend applied twice)",
     "c15_adv3": "advection sub-cycled 3x (advective cap 0.5 -> 1.5)",

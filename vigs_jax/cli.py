@@ -168,6 +168,9 @@ def cmd_validate(args) -> int:
         print(f"  immersed: grid {'x'.join(map(str, fl.shape))} cells of {fl.dx:g} m (d/{cfg.fluid.cells_per_diameter}), "
               f"dt_f = {dt_f:g} s ({fl.coupling_interval} DEM steps), {ib_text}, {adv}, "
               f"CFL guard {fl.max_cfl:g} per sub-step")
+        if fl.layer == "porous":
+            print(f"  layer as a porous slab: porosity {fl.layer_porosity:.3f}, Ergun D = {fl.layer_darcy:.3g} 1/m^2, "
+                  f"F = {fl.layer_forch:.3g} 1/m (fluid/porous.py)")
     print(layer_line(cfg) or "  no vibrating layer")
     return 0
 
