@@ -175,7 +175,10 @@ def ib_fluid_step(grid: Grid, h: Hydro, x, v, w, radius: float, rho, nu, dt, n_f
         u_b = ib.correct_velocity_consistent(u, grid, c_free, visc, dt, sigma_ref)
         u_c, beta = ib_implicit.penalised_velocity(u_b, grid, c_fixed, visc, dt, sigma_ref)
         if slab is not None:
-            u_c, beta = porous.penalise(u_c, beta, grid, slab, h.u, nu, dt)
+            # the free spheres' face fractions on every face (a wall axis' face 0 holds none)
+            occ = tuple(t if grid.periodic[c] else jnp.concatenate(
+                [jnp.zeros_like(jax.lax.slice_in_dim(t, 0, 1, axis=c)), t], axis=c) for c, (t, _) in enumerate(c_free))
+            u_c, beta = porous.penalise(u_c, beta, grid, slab, h.u, nu, dt, occ)
         u2, phi, g, _ = ib_implicit.weighted_projection(u_c, beta, grid, solve, dt, solver_iterations)
         p = p + phi
         # what the solids put in: the penalty and the pressure they withheld, dt (1 - beta) grad(phi)

@@ -91,12 +91,17 @@ def face_fractions(grid: Grid, y_lo, y_hi, dtype) -> tuple:
     return tuple(out)
 
 
-def penalise(u_pen, beta, grid: Grid, slab: Slab, u_ref, nu, dt):
+def penalise(u_pen, beta, grid: Grid, slab: Slab, u_ref, nu, dt, occupied=None):
     """Add the slab's resistance to an implicit penalisation (fluid/ib_implicit.py).
 
     u_pen, beta: the penalised predictor beta U* + (1 - beta) v_s and beta = 1 / (1 + lam_s dt)
     of the other solids (3 face arrays each); u_ref: the field (3 face arrays) whose slip
-    |u_ref - v| sets the Forchheimer rate (the step's start field). Returns (u_pen, beta) of the combined penalty
+    |u_ref - v| sets the Forchheimer rate (the step's start field). occupied: per component the
+    free spheres' solid fraction T of each face (3 face arrays) or None: the slab acts on the
+    liquid only, so its rate is scaled by 1 - T (a sphere resting in the layer's hollows fills
+    the slab's pores there; without it the slab would drag the fluid inside the sphere towards
+    the layer's velocity and, through the stress integral, glue the sphere to the layer).
+    Returns (u_pen, beta) of the combined penalty
     U = (U* + dt lam_s v_s + dt lam v) / (1 + dt lam_s + dt lam); faces inside a solid
     (beta = 0) are left rigid.
     """
@@ -107,6 +112,8 @@ def penalise(u_pen, beta, grid: Grid, slab: Slab, u_ref, nu, dt):
         # the cell speeds averaged onto the lower faces along c (face 0 of a wall axis: unused)
         s_face = 0.5 * (speed + shift(speed, -1, c, grid.periodic[c], EVEN))
         lam_dt = dt * fr[c] * (nu * slab.darcy + slab.forch * s_face)
+        if occupied is not None:
+            lam_dt = lam_dt * (1.0 - occupied[c])
         solid = beta[c] <= 0.0
         inv = 1.0 / jnp.where(solid, 1.0, beta[c])  # 1 + dt lam_s
         b = jnp.where(solid, 0.0, 1.0 / (inv + lam_dt))
