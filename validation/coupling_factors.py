@@ -87,7 +87,10 @@ POINTS.update({"por_c15": {"fluid": dict(_POR)}, "por_c5": {"fluid": {**_POR, "c
                "por_c5_dt5e-6": {"fluid": {**_POR, "coupling_interval": 5}, "time": {"dt": 5e-6}},
                # the slab's resistance 4x (the resolved touching layer's Darcy term is >= 4x Ergun's,
                # validation/layer_permeability.py): does the bed feel the constants?
-               "por4x_c15": {"fluid": {**_POR, "layer_ergun": [600.0, 7.0]}}})
+               "por4x_c15": {"fluid": {**_POR, "layer_ergun": [600.0, 7.0]}},
+               # one factor each: the fluid's own time error (3 fluid sub-steps per interval, the
+               # spheres held) against the coupling's lag (the force held over 15 DEM steps)
+               "porsub3_c15": {"fluid": {**_POR, "substeps": 3}}})
 CONSISTENT_REF = "cons_c5_dt5e-6"
 NOISE = ("c15", "c5", "cons_c15", "cons_c5")
 
@@ -165,6 +168,7 @@ WHAT = {
     "impa_c15": "imp8_c15 with the sub-step count adaptive, ceil(CFL / 0.5) up to 16",
     "impa_c5": "impa_c15 at dt_f = 5e-5 s",
     "por_c15": "the layer as a porous slab (Ergun), implicit, 3 PCG, adaptive sub-steps up to 8",
+    "porsub3_c15": "por_c15 with the fluid in 3 sub-steps per interval (fluid time error removed, lag kept)",
     "por_c5": "por_c15 at dt_f = 5e-5 s", "por4x_c15": "por_c15 with Ergun's constants 4x (600, 7.0)", "por_c5_dt5e-6": "por_c15 at dt_f = 2.5e-5 s (DEM dt 5e-6 s)",
     "c15_sub3": "fluid in 3 sub-steps per interval (fluid time error removed, coupling lag kept)",
     "c15_ib2": "2 correction + projection passes (blend applied twice)",
