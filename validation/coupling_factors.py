@@ -90,7 +90,9 @@ POINTS.update({"por_c15": {"fluid": dict(_POR)}, "por_c5": {"fluid": {**_POR, "c
                "por4x_c15": {"fluid": {**_POR, "layer_ergun": [600.0, 7.0]}},
                # one factor each: the fluid's own time error (3 fluid sub-steps per interval, the
                # spheres held) against the coupling's lag (the force held over 15 DEM steps)
-               "porsub3_c15": {"fluid": {**_POR, "substeps": 3}}})
+               "porsub3_c15": {"fluid": {**_POR, "substeps": 3}},
+               # the advection alone: sub-cycled to CFL 0.15 per update (~3x at d/4's 0.4)
+               "poradv_c15": {"fluid": {**_POR, "advection_cfl": 0.15}}})
 CONSISTENT_REF = "cons_c5_dt5e-6"
 NOISE = ("c15", "c5", "cons_c15", "cons_c5")
 
@@ -169,6 +171,7 @@ WHAT = {
     "impa_c5": "impa_c15 at dt_f = 5e-5 s",
     "por_c15": "the layer as a porous slab (Ergun), implicit, 3 PCG, adaptive sub-steps up to 8",
     "porsub3_c15": "por_c15 with the fluid in 3 sub-steps per interval (fluid time error removed, lag kept)",
+    "poradv_c15": "por_c15 with the advection sub-cycled to CFL 0.15 per update (the advection's time error)",
     "por_c5": "por_c15 at dt_f = 5e-5 s", "por4x_c15": "por_c15 with Ergun's constants 4x (600, 7.0)", "por_c5_dt5e-6": "por_c15 at dt_f = 2.5e-5 s (DEM dt 5e-6 s)",
     "c15_sub3": "fluid in 3 sub-steps per interval (fluid time error removed, coupling lag kept)",
     "c15_ib2": "2 correction + projection passes (blend applied twice)",
