@@ -92,7 +92,7 @@ POINTS.update({"por_c15": {"fluid": dict(_POR)}, "por_c5": {"fluid": {**_POR, "c
                # spheres held) against the coupling's lag (the force held over 15 DEM steps)
                "porsub3_c15": {"fluid": {**_POR, "substeps": 3}},
                # the advection alone: sub-cycled to CFL 0.15 per update (~3x at d/4's 0.4)
-               "poradv_c15": {"fluid": {**_POR, "advection_cfl": 0.15}}})
+               "poradv_c15": {"fluid": {**_POR, "advection_cfl": 0.15, "advection_substeps": 16}}})
 CONSISTENT_REF = "cons_c5_dt5e-6"
 NOISE = ("c15", "c5", "cons_c15", "cons_c5")
 
