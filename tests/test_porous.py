@@ -140,3 +140,24 @@ def test_coupled_porous_layer_leaves_a_sealed_liquid_at_rest():
     p = np.asarray(state.fluid.p[i, :, i]) * cfg.params.fluid_density
     want = cfg.params.fluid_density * cfg.scene.diameter * (NU * fl.layer_darcy + fl.layer_forch * abs(v)) * v
     assert p[j_hi] - p[j_lo] == pytest.approx(want, rel=1e-9)
+
+
+def test_slab_gradient_is_finite_at_rest_and_matches_differences():
+    """d/dv of the pressure the moving slab sets (the sensitivities differentiate through it):
+    finite with the liquid and the layer at rest (|U - v| = 0), and equal to a central
+    difference at v = 0.2 m/s (measured to 1e-7)."""
+    grid = _column(False, 48)
+    h0 = _hydro(grid)
+
+    def jump(v):
+        slab = porous.Slab(y_lo=jnp.asarray(0.0207), y_hi=jnp.asarray(0.0307), v=jnp.stack([0.0 * v, v, 0.0 * v]),
+                           darcy=DARCY, forch=FORCH)
+        p = _step(grid, slab, 1.5e-4, None)(h0).p[0, :, 0]
+        return p[-3] - p[2]
+
+    g = jax.grad(jump)
+    assert np.isfinite(float(g(0.0)))
+    v, e = 0.2, 1e-5
+    fd = (jump(v + e) - jump(v - e)) / (2 * e)
+    assert float(g(v)) == pytest.approx(float(fd), rel=1e-6)
+    assert float(g(v)) == pytest.approx(D * (NU * DARCY + 2 * FORCH * v), rel=1e-6)  # d/dv of L (nu D + F v) v

@@ -106,7 +106,10 @@ def penalise(u_pen, beta, grid: Grid, slab: Slab, u_ref, nu, dt, occupied=None):
     (beta = 0) are left rigid.
     """
     fr = face_fractions(grid, slab.y_lo, slab.y_hi, u_pen[0].dtype)
-    speed = jnp.linalg.norm(to_centers(u_ref, grid) - slab.v, axis=-1)
+    rel = to_centers(u_ref, grid) - slab.v
+    # sqrt(|rel|^2 + tiny): |.| has no derivative at 0 (liquid at rest, layer at a turning point),
+    # and the sensitivities differentiate through this
+    speed = jnp.sqrt(jnp.sum(rel * rel, axis=-1) + jnp.finfo(rel.dtype).tiny)
     out_u, out_b = [], []
     for c in range(3):
         # the cell speeds averaged onto the lower faces along c (face 0 of a wall axis: unused)
