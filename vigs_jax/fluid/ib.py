@@ -195,18 +195,23 @@ def correction_coefficients(grid: Grid, s_cells, a_cells, b_cells, s_wall=None):
     return tuple(out)
 
 
+def with_wall_face(q, grid: Grid, axis: int, fill: float = 0.0):
+    """``q`` given on the faces the correction covers along ``axis`` (1..n-1 along a wall axis,
+    see :func:`_face_avg`) extended to all n faces: the wall face 0 prepended, holding ``fill``;
+    unchanged along a periodic axis."""
+    if grid.periodic[axis]:
+        return q
+    return jnp.concatenate([jnp.full_like(jax.lax.slice_in_dim(q, 0, 1, axis=axis), fill), q], axis=axis)
+
+
 def _on_inner_faces(u, grid: Grid, fn) -> tuple:
     """``fn(c, u_c)`` on the faces the correction covers, per component: all
     faces along a periodic axis, faces 1..n-1 along a wall axis (wall faces stay zero,
     so a sphere touching a wall does not move the wall face)."""
     out = []
     for c in range(3):
-        if grid.periodic[c]:
-            out.append(fn(c, u[c]))
-        else:
-            n = u[c].shape[c]
-            wall = jnp.zeros_like(jax.lax.slice_in_dim(u[c], 0, 1, axis=c))
-            out.append(jnp.concatenate([wall, fn(c, jax.lax.slice_in_dim(u[c], 1, n, axis=c))], axis=c))
+        inner = u[c] if grid.periodic[c] else jax.lax.slice_in_dim(u[c], 1, u[c].shape[c], axis=c)
+        out.append(with_wall_face(fn(c, inner), grid, c))
     return tuple(out)
 
 

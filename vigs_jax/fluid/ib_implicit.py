@@ -48,12 +48,8 @@ def penalised_velocity(u, grid: Grid, coeffs, visc_number, dt, sigma_ref: float)
         full, _, v, lam_dt = ib.relaxation_exponent(uc, t, r, visc_number, dt, grid.dx, sigma_ref)
         beta = jnp.where(full, 0.0, 1.0 / (1.0 + lam_dt))
         new = beta * uc + (1.0 - beta) * v
-        if wall:
-            z = jnp.zeros_like(jax.lax.slice_in_dim(u[c], 0, 1, axis=c))
-            new = jnp.concatenate([z, new], axis=c)
-            beta = jnp.concatenate([jnp.ones_like(z), beta], axis=c)
-        out.append(new)
-        betas.append(beta)
+        out.append(ib.with_wall_face(new, grid, c, 0.0))
+        betas.append(ib.with_wall_face(beta, grid, c, 1.0))
     return tuple(out), tuple(betas)
 
 

@@ -176,8 +176,7 @@ def ib_fluid_step(grid: Grid, h: Hydro, x, v, w, radius: float, rho, nu, dt, n_f
         u_c, beta = ib_implicit.penalised_velocity(u_b, grid, c_fixed, visc, dt, sigma_ref)
         if slab is not None:
             # the free spheres' face fractions on every face (a wall axis' face 0 holds none)
-            occ = tuple(t if grid.periodic[c] else jnp.concatenate(
-                [jnp.zeros_like(jax.lax.slice_in_dim(t, 0, 1, axis=c)), t], axis=c) for c, (t, _) in enumerate(c_free))
+            occ = tuple(ib.with_wall_face(t, grid, c) for c, (t, _) in enumerate(c_free))
             u_c, beta = porous.penalise(u_c, beta, grid, slab, h.u, nu, dt, occ)
         u2, phi, g, _ = ib_implicit.weighted_projection(u_c, beta, grid, solve, dt, solver_iterations)
         p = p + phi

@@ -91,7 +91,8 @@ class CoupledModel:
         g, dt = self.grid, dem_state.pos.dtype
         zeros = jnp.zeros(g.shape, dt)
         s_wall = jnp.asarray(ib.cylinder_wall_fraction(g, self.scene.cyl_radius), dt)
-        x = self._immersed(self.dem.all_positions(dem_state.pos, dem_state.phase, params))
+        # the immersed spheres: free and layer, or the free ones when the layer is a porous slab
+        x = dem_state.pos if self.porous_layer else self.dem.all_positions(dem_state.pos, dem_state.phase, params)
         alpha = fluid_fraction(g, ib.cover(g, x, self.scene.radius), s_wall)
         n = self.scene.n_particles
         hydro = Hydro(u=(zeros, zeros, zeros), p=zeros, alpha=alpha, s_wall=s_wall,
@@ -120,11 +121,6 @@ class CoupledModel:
     def porous_layer(self) -> bool:
         return self.scene.fluid.layer == "porous"
 
-    def _immersed(self, a):
-        """The rows of an (N + Nw, 3) array of free then layer spheres that are immersed
-        boundaries: all, or the free ones when the layer is a porous slab."""
-        return a[: self.scene.n_particles] if self.porous_layer else a
-
     def layer_slab(self, dem_state, params):
         """The layer as a :class:`~vigs_jax.fluid.porous.Slab` at the state's phase: its
         spheres' extent y0 + y(t) +- d/2 and velocity (0, dy/dt, 0)."""
@@ -138,7 +134,7 @@ class CoupledModel:
     def fluid_step(self, state: CoupledState, params) -> CoupledState:
         """One fluid step dt_f at the spheres' current motion (pure)."""
         d = state.dem
-        x, v, w = (self._immersed(a) for a in self.dem.all_motion(d, params))
+        x, v, w = (d.pos, d.vel, d.omega) if self.porous_layer else self.dem.all_motion(d, params)
         fl = self.scene.fluid
         m = fl.substeps
         slab = self.layer_slab(d, params) if self.porous_layer else None
