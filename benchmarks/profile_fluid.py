@@ -1,7 +1,7 @@
 """Where the time of one fluid step goes: a jax.profiler trace of the compiled
 step on the paper VIGS scene, its XLA operations summed and listed.
 
-    python benchmarks/profile_fluid.py [--grid 8] [--packing RUN.h5] [--top 40]
+    python benchmarks/profile_fluid.py [--grid 8] [--packing RUN.h5] [--top 40] [--config paper_vigs_porous]
 
 Prints the wall time per step and, per XLA operation (fusion), its time, output
 shape and the jax operation it came from. The matrix products run asynchronously
@@ -24,6 +24,10 @@ def main():
     ap.add_argument("--packing", default=None, help="settled packing (run file or .npz)")
     ap.add_argument("--calls", type=int, default=3)
     ap.add_argument("--top", type=int, default=40)
+    ap.add_argument("--path", type=int, default=1, help="segments of each operation's jax name path shown")
+    ap.add_argument("--config", default="paper_vigs", help="bundled scene or YAML file")
+    ap.add_argument("--over", default="{}", metavar="JSON", help="config overrides, e.g. "
+                    "'{\"fluid\": {\"ib_solver_iterations\": 2}}'")
     args = ap.parse_args()
 
     import vigs_jax  # noqa: F401  (XLA flags)
@@ -33,7 +37,10 @@ def main():
     from vigs_jax import build, config, io
     from vigs_jax.packing import initial_state
 
-    cfg = config.load("paper_vigs", {"fluid": {"cells_per_diameter": args.grid, "ib_iterations": 1}})
+    over = config.deep_update({"fluid": {"cells_per_diameter": args.grid}}, json.loads(args.over))
+    if args.config == "paper_vigs":
+        over = config.deep_update({"fluid": {"ib_iterations": 1}}, over)
+    cfg = config.load(args.config, over)
     dem = build(cfg.scene)
     params = jax.tree_util.tree_map(jnp.asarray, cfg.params)
     state = (dem.init_state(io.load_packing(args.packing), params) if args.packing
@@ -56,7 +63,9 @@ def main():
         m = re.match(r"\s*(?:ROOT )?%(\S+) = (\S+) ", line)
         if m:
             op = re.search(r'op_name="([^"]*)"', line)
-            meta[m.group(1)] = (m.group(2), op.group(1).split("/")[-1] if op else "")
+            src = re.search(r'source_file="[^"]*?([^/"]+)" source_line=(\d+)', line)
+            where = f" {src.group(1)}:{src.group(2)}" if src else ""
+            meta[m.group(1)] = (m.group(2), ("/".join(op.group(1).split("/")[-args.path:]) if op else "") + where)
     rows = sorted(((v, k) + meta[k] for k, v in total.items() if k in meta), reverse=True)
     wall = max((v for k, v in total.items() if k.startswith("ThunkExecutor::Execute (wait")), default=float("nan"))
     print(f"fluid step at d/{args.grid}: {wall:.1f} ms wall; {sum(r[0] for r in rows):.1f} ms summed over "

@@ -93,6 +93,11 @@ POINTS.update({"por_c15": {"fluid": dict(_POR)}, "por_c5": {"fluid": {**_POR, "c
                "porsub3_c15": {"fluid": {**_POR, "substeps": 3}},
                # the advection alone: sub-cycled to CFL 0.15 per update (~3x at d/4's 0.4)
                "poradv_c15": {"fluid": {**_POR, "advection_cfl": 0.15, "advection_substeps": 16}}})
+# the bundled paper_vigs_porous.yaml's setting (CFL 0.15 per advective update) as a family of its own,
+# with its small-step limit
+_PORADV = {**_POR, "advection_cfl": 0.15, "advection_substeps": 16}
+POINTS.update({"poradv_c5": {"fluid": {**_PORADV, "coupling_interval": 5}},
+               "poradv_c5_dt5e-6": {"fluid": {**_PORADV, "coupling_interval": 5}, "time": {"dt": 5e-6}}})
 CONSISTENT_REF = "cons_c5_dt5e-6"
 NOISE = ("c15", "c5", "cons_c15", "cons_c5")
 
@@ -172,7 +177,8 @@ WHAT = {
     "por_c15": "the layer as a porous slab (Ergun), implicit, 3 PCG, adaptive sub-steps up to 8",
     "porsub3_c15": "por_c15 with the fluid in 3 sub-steps per interval (fluid time error removed, lag kept)",
     "poradv_c15": "por_c15 with the advection sub-cycled to CFL 0.15 per update (the advection's time error)",
-    "por_c5": "por_c15 at dt_f = 5e-5 s", "por4x_c15": "por_c15 with Ergun's constants 4x (600, 7.0)", "por_c5_dt5e-6": "por_c15 at dt_f = 2.5e-5 s (DEM dt 5e-6 s)",
+    "por_c5": "por_c15 at dt_f = 5e-5 s", "poradv_c5": "poradv_c15 at dt_f = 5e-5 s",
+    "poradv_c5_dt5e-6": "poradv_c15 at dt_f = 2.5e-5 s (DEM dt 5e-6 s)", "por4x_c15": "por_c15 with Ergun's constants 4x (600, 7.0)", "por_c5_dt5e-6": "por_c15 at dt_f = 2.5e-5 s (DEM dt 5e-6 s)",
     "c15_sub3": "fluid in 3 sub-steps per interval (fluid time error removed, coupling lag kept)",
     "c15_ib2": "2 correction + projection passes (blend applied twice)",
     "c15_adv3": "advection sub-cycled 3x (advective cap 0.5 -> 1.5)",
