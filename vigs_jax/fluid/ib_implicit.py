@@ -80,20 +80,26 @@ def weighted_projection(u, beta, grid: Grid, solve, dt, iterations: int):
     # orthogonality and the residual grows again: measured, 300 iterations on a sphere)
     tol2 = (1e-10 if b.dtype == jnp.float64 else 1e-6) ** 2 * rz
 
-    def body(_, carry):
+    def update(carry):  # phi and r along the search direction p
         phi, r, z, p, rz = carry
         ap = a_op(p)
         pap = jnp.vdot(p, ap)
         go = (rz > tol2) & (pap > 0)
         al = jnp.where(go, rz / jnp.where(go, pap, 1.0), 0.0)
-        phi = phi + al * p
-        r = r - al * ap
+        return phi + al * p, r - al * ap, go
+
+    def body(_, carry):
+        phi, r, go = update(carry)
         z = m_inv(r)
+        rz, p = carry[4], carry[3]
         rz2 = jnp.vdot(r, z)
         p = jnp.where(go, z + (rz2 / jnp.where(go, rz, 1.0)) * p, p)
         return phi, r, z, p, jnp.where(go, rz2, rz)
 
-    phi, r, *_ = jax.lax.fori_loop(0, iterations, body, (phi, r, z, z, rz))
+    carry = jax.lax.fori_loop(0, max(iterations - 1, 0), body, (phi, r, z, z, rz))
+    # the last iteration needs no next direction: its preconditioner solve (a fast solve, ~25 ms at
+    # d/8, one in five) is skipped
+    phi, r = update(carry)[:2] if iterations > 0 else carry[:2]
     rel = jnp.linalg.norm(r) / jnp.maximum(jnp.linalg.norm(b), jnp.finfo(b.dtype).tiny)
     g = gradient(phi, grid)
     return tuple(u[c] - dt * beta[c] * g[c] for c in range(3)), phi, g, rel
