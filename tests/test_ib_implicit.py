@@ -29,7 +29,7 @@ def test_unit_weights_give_the_plain_projection():
     u = _field(grid, 0)
     beta = tuple(jnp.ones_like(c) for c in u)
     want, phi_want = project(u, grid, solve, 0.01)
-    got, phi, _, rel = ib_implicit.weighted_projection(u, beta, grid, solve, 0.01, 3)
+    got, phi, _, rel, _ = ib_implicit.weighted_projection(u, beta, grid, solve, 0.01, 3)
     for a, b in zip(got, want):
         np.testing.assert_allclose(np.asarray(a), np.asarray(b), atol=1e-10)
     np.testing.assert_allclose(np.asarray(phi), np.asarray(phi_want), atol=1e-10)
@@ -53,7 +53,7 @@ def test_weighted_projection_equals_a_dense_solve():
     mat = np.stack([np.asarray(a_op(jnp.asarray(e.reshape(grid.shape)))).ravel() for e in np.eye(n)], 1)
     b = -np.asarray(divergence(u, grid)).ravel() / dt
     phi_dense = np.linalg.lstsq(mat, b, rcond=None)[0]
-    got, phi, _, rel = ib_implicit.weighted_projection(u, beta, grid, solve, dt, 40)
+    got, phi, _, rel, _ = ib_implicit.weighted_projection(u, beta, grid, solve, dt, 40)
     dphi = np.asarray(phi).ravel() - phi_dense
     np.testing.assert_allclose(dphi - dphi.mean(), 0.0, atol=1e-8 * np.abs(phi_dense).max())
     assert float(rel) < 1e-9
@@ -72,7 +72,7 @@ def test_sphere_faces_are_rigid_and_the_field_divergence_free():
     geom = ib_step.geometry(grid, x, v, w, 0.03, jnp.zeros(grid.shape))
     u = tuple(jnp.zeros(grid.shape) for _ in range(3))
     u_c, beta = ib_implicit.penalised_velocity(u, grid, geom.coeffs, 1e-6 * 0.01 / 0.01**2, 0.01, ib.SIGMA_REF)
-    out, _, _, rel = ib_implicit.weighted_projection(u_c, beta, grid, solve, 0.01, 120)
+    out, _, _, rel, _ = ib_implicit.weighted_projection(u_c, beta, grid, solve, 0.01, 120)
     div0 = float(jnp.max(jnp.abs(divergence(u_c, grid))))
     assert float(jnp.max(jnp.abs(divergence(out, grid)))) < 1e-6 * div0 and float(rel) < 1e-6
     rigid = ib.correct_velocity(u, grid, geom.coeffs)  # T = 1 faces: the rigid velocity
@@ -126,3 +126,35 @@ def test_split_coefficients_add_up_to_the_whole():
         for k in range(2):
             np.testing.assert_allclose(np.asarray(cf[c][k] + cl[c][k]), np.asarray(whole[c][k]), atol=1e-14)
         assert float(jnp.max(cf[c][0])) == 1.0 and float(jnp.max(cl[c][0])) > 0.9  # both hold solid faces
+
+
+def test_warm_start_carries_the_solve_over_steps():
+    """The weighted projection started from the last solve's departure (fluid.ib_solver_warm_start):
+    the same problem solved again and again with one PCG iteration each converges to the dense
+    answer (restarted CG), the error falling every time, by ~0.7 per repeat. Measured (float64,
+    4 x 5 x 4, beta in [0.02, 1]): max phi error 0.28 of max |phi| after one cold iteration,
+    1.5e-5 after 25 warm repeats, 8.6e-8 after 40."""
+    grid = Grid((4, 5, 4), 0.1)
+    solve = poisson_solver(grid, "float64")
+    u = _field(grid, 1)
+    rng = np.random.default_rng(2)
+    beta = tuple(jnp.asarray(rng.uniform(0.02, 1.0, grid.shape)) for _ in range(3))
+    dt = 0.01
+    _, ref, _, _, _ = ib_implicit.weighted_projection(u, beta, grid, solve, dt, 60)
+    ref = np.asarray(ref)
+
+    def err(phi):
+        d = np.asarray(phi) - ref
+        return float(np.abs(d - d.mean()).max() / np.abs(ref).max())
+
+    _, cold, _, _, dep = ib_implicit.weighted_projection(u, beta, grid, solve, dt, 1)
+    errs = [err(cold)]
+    for _ in range(40):
+        _, phi, _, _, dep = ib_implicit.weighted_projection(u, beta, grid, solve, dt, 1, dep)
+        errs.append(err(phi))
+    assert errs[0] > 0.1  # one cold iteration is far off: the test has teeth
+    assert all(b < a for a, b in zip(errs, errs[1:]) if a > 1e-12)
+    assert errs[-1] < 1e-6
+    # the departure is phi minus the plain projection's answer
+    np.testing.assert_allclose(np.asarray(phi) - np.asarray(dep), np.asarray(-solve(-divergence(u, grid) / dt)),
+                               atol=1e-12 * np.abs(ref).max())

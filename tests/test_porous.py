@@ -9,6 +9,7 @@ with the liquid at rest.
 """
 from __future__ import annotations
 
+import json
 import math
 
 import jax
@@ -161,3 +162,48 @@ def test_slab_gradient_is_finite_at_rest_and_matches_differences():
     fd = (jump(v + e) - jump(v - e)) / (2 * e)
     assert float(g(v)) == pytest.approx(float(fd), rel=1e-6)
     assert float(g(v)) == pytest.approx(D * (NU * DARCY + 2 * FORCH * v), rel=1e-6)  # d/dv of L (nu D + F v) v
+
+
+def test_warm_start_tightens_the_coupled_implicit_solve(tmp_path):
+    """The sealed porous scene of the test above with 3 PCG iterations: its exact answer is the
+    liquid at rest. Started cold each fluid step, the solve leaves 4.6e-3 m/s after 21 fluid steps
+    (the layer moves at ~0.7 m/s); started from the last step's correction
+    (``fluid.ib_solver_warm_start``) 5.2e-4 m/s (measured). The warm start's field is part of the
+    state: a checkpoint round trip restores it, and a checkpoint written before the field existed
+    restores into a model without a warm start."""
+    import h5py
+
+    from helpers import TINY_BED
+    from vigs_jax import build, config
+    from vigs_jax.outputs.checkpoint import load_state, save_state
+
+    out = {}
+    for warm in (False, True):
+        cfg = config.from_dict(config.deep_update(TINY_BED, {
+            "scene": {"particles": {"count": 1}}, "gravity": 0.0, "fluid": {
+                "enabled": True, "cells_per_diameter": 4, "layer": "porous", "ib_forcing": "implicit",
+                "ib_solver_iterations": 3, "ib_solver_warm_start": warm}}))
+        model = build(cfg.scene)
+        params = jax.tree_util.tree_map(jnp.asarray, cfg.params)
+        state = jax.jit(lambda s: model.advance(s, params, 15 * 21 + 7))(
+            model.init_state(np.array([[0.0, 0.08, 0.0]]), params))
+        out[warm] = (model, state, max(float(jnp.max(jnp.abs(c))) for c in state.fluid.u))
+    assert out[False][2] > 3e-3 and out[True][2] < 1e-3
+    assert out[False][1].fluid.phi_ib is None and float(jnp.max(jnp.abs(out[True][1].fluid.phi_ib))) > 0.1
+
+    model, state, _ = out[True]
+    with h5py.File(tmp_path / "c.h5", "w") as f:
+        save_state(f.create_group("warm"), state, 0.1)
+        save_state(f.create_group("old"), out[False][1], 0.1)
+        # what a file from before Hydro.phi_ib holds: the path absent, not a None leaf
+        g = f["old"]
+        g.attrs["paths"] = json.dumps([k for k in json.loads(g.attrs["paths"]) if k != ".fluid.phi_ib"])
+        g.attrs["none_paths"] = json.dumps([k for k in json.loads(g.attrs["none_paths"]) if k != ".fluid.phi_ib"])
+    with h5py.File(tmp_path / "c.h5", "r") as f:
+        back, t = load_state(f["warm"], state)
+        np.testing.assert_array_equal(np.asarray(back.fluid.phi_ib), np.asarray(state.fluid.phi_ib))
+        old, _ = load_state(f["old"], out[False][1])
+        assert old.fluid.phi_ib is None
+        np.testing.assert_array_equal(np.asarray(old.fluid.u[1]), np.asarray(out[False][1].fluid.u[1]))
+        with pytest.raises(ValueError, match="phi_ib"):  # a warm-start model needs the field
+            load_state(f["old"], state)

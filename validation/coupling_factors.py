@@ -97,7 +97,13 @@ POINTS.update({"por_c15": {"fluid": dict(_POR)}, "por_c5": {"fluid": {**_POR, "c
 # with its small-step limit
 _PORADV = {**_POR, "advection_cfl": 0.15, "advection_substeps": 16}
 POINTS.update({"poradv_c5": {"fluid": {**_PORADV, "coupling_interval": 5}},
-               "poradv_c5_dt5e-6": {"fluid": {**_PORADV, "coupling_interval": 5}, "time": {"dt": 5e-6}}})
+               "poradv_c5_dt5e-6": {"fluid": {**_PORADV, "coupling_interval": 5}, "time": {"dt": 5e-6}},
+               # the implicit solve converged further: 10 PCG iterations (3 leave a 5 % rms velocity
+               # error at the layer's fastest up-stroke on the paper bed, docs/coupling_factors.md)
+               "poradv10_c15": {"fluid": {**_PORADV, "ib_solver_iterations": 10}},
+               # the same 3 iterations started from the last step's correction (fluid.ib_solver_warm_start)
+               "porwarm_c15": {"fluid": {**_PORADV, "ib_solver_warm_start": True}},
+               "porwarm_c5": {"fluid": {**_PORADV, "ib_solver_warm_start": True, "coupling_interval": 5}}})
 CONSISTENT_REF = "cons_c5_dt5e-6"
 NOISE = ("c15", "c5", "cons_c15", "cons_c5")
 
@@ -178,7 +184,10 @@ WHAT = {
     "porsub3_c15": "por_c15 with the fluid in 3 sub-steps per interval (fluid time error removed, lag kept)",
     "poradv_c15": "por_c15 with the advection sub-cycled to CFL 0.15 per update (the advection's time error)",
     "por_c5": "por_c15 at dt_f = 5e-5 s", "poradv_c5": "poradv_c15 at dt_f = 5e-5 s",
-    "poradv_c5_dt5e-6": "poradv_c15 at dt_f = 2.5e-5 s (DEM dt 5e-6 s)", "por4x_c15": "por_c15 with Ergun's constants 4x (600, 7.0)", "por_c5_dt5e-6": "por_c15 at dt_f = 2.5e-5 s (DEM dt 5e-6 s)",
+    "poradv_c5_dt5e-6": "poradv_c15 at dt_f = 2.5e-5 s (DEM dt 5e-6 s)",
+    "poradv10_c15": "poradv_c15 with 10 PCG iterations (the implicit solve's own error)",
+    "porwarm_c15": "poradv_c15 with its 3 PCG iterations started from the last step's correction",
+    "porwarm_c5": "porwarm_c15 at dt_f = 5e-5 s", "por4x_c15": "por_c15 with Ergun's constants 4x (600, 7.0)", "por_c5_dt5e-6": "por_c15 at dt_f = 2.5e-5 s (DEM dt 5e-6 s)",
     "c15_sub3": "fluid in 3 sub-steps per interval (fluid time error removed, coupling lag kept)",
     "c15_ib2": "2 correction + projection passes (blend applied twice)",
     "c15_adv3": "advection sub-cycled 3x (advective cap 0.5 -> 1.5)",

@@ -168,6 +168,8 @@ def validate_fluid(s: Sections) -> None:
                  "1 with ib_forcing 'implicit' (it solves the correction with the pressure in one pass)")
         _require(not fl.ddt_voidfraction, "fluid.ddt_voidfraction", fl.ddt_voidfraction,
                  "false with ib_forcing 'implicit'")
+    _require(fl.ib_forcing == "implicit" or not fl.ib_solver_warm_start, "fluid.ib_solver_warm_start",
+             fl.ib_solver_warm_start, "false unless fluid.ib_forcing is 'implicit' (the only iterative correction)")
     _require(fl.layer in ("spheres", "porous"), "fluid.layer", fl.layer,
              "'spheres' (resolved) or 'porous' (a Darcy-Forchheimer slab, fluid/porous.py)")
     if fl.layer == "porous":

@@ -182,5 +182,6 @@ def _fluid_scene(s: Sections) -> FluidScene | None:
                       coupling_interval=fl.coupling_interval, ddt_voidfraction=fl.ddt_voidfraction,
                       ib_iterations=fl.ib_iterations, max_cfl=fl.max_cfl, substeps=fl.substeps,
                       ib_forcing=fl.ib_forcing, ib_sigma_ref=fl.ib_sigma_ref,
-                      ib_solver_iterations=fl.ib_solver_iterations, advection_substeps=fl.advection_substeps, force_timing=fl.force_timing,
+                      ib_solver_iterations=fl.ib_solver_iterations, ib_solver_warm_start=fl.ib_solver_warm_start,
+                      advection_substeps=fl.advection_substeps, force_timing=fl.force_timing,
                       advection_cfl=fl.advection_cfl, **porous)

@@ -151,6 +151,9 @@ class Fluid:
     ib_sigma_ref; fluid/ib.py correct_velocity_consistent) or "implicit" (that
     relaxation's rate as an implicit penalisation solved with the pressure, by
     ib_solver_iterations preconditioned CG iterations; fluid/ib_implicit.py);
+    ib_solver_warm_start: "implicit" only: each step's CG starts from the last step's
+    correction beyond the plain projection instead of from the plain projection alone
+    (one more field in the state, no more work; validation/implicit_solve.py);
     advection_substeps: the advective update sub-cycled n times per fluid step
     (fluid/navier_stokes.py predictor); advection_cfl: > 0 makes that count adaptive,
     ceil(max|u| dt_f / (dx advection_cfl)) sub-steps per fluid step, at most
@@ -177,6 +180,7 @@ class Fluid:
     ib_forcing: str = "cfdem"
     ib_sigma_ref: float = 0.035
     ib_solver_iterations: int = 10
+    ib_solver_warm_start: bool = False
     advection_substeps: int = 1
     advection_cfl: float = 0.0
     force_timing: str = "start"

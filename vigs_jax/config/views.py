@@ -73,8 +73,9 @@ class FluidScene:
       ddt_voidfraction: include d(alpha)/dt in the second projection (CFDEM).
       ib_iterations: velocity-correction + projection passes per fluid step.
       substeps: fluid steps per coupling interval.
-      ib_forcing, ib_sigma_ref, ib_solver_iterations: the immersed-boundary correction
-        (fluid/ib_step.py; the last: PCG iterations of "implicit").
+      ib_forcing, ib_sigma_ref, ib_solver_iterations, ib_solver_warm_start: the immersed-boundary
+        correction (fluid/ib_step.py; the last two: PCG iterations of "implicit" and whether they
+        start from the last step's correction).
       advection_substeps: sub-cycles of the advective update per fluid step (the most, when
         advection_cfl > 0: then ceil(CFL / advection_cfl) of them).
       force_timing: "start" or "end" (fluid/ib_step.py ib_fluid_step).
@@ -94,6 +95,7 @@ class FluidScene:
     ib_forcing: str = "cfdem"
     ib_sigma_ref: float = 0.035
     ib_solver_iterations: int = 10
+    ib_solver_warm_start: bool = False
     advection_substeps: int = 1
     advection_cfl: float = 0.0
     force_timing: str = "start"

@@ -53,14 +53,18 @@ def penalised_velocity(u, grid: Grid, coeffs, visc_number, dt, sigma_ref: float)
     return tuple(out), tuple(betas)
 
 
-def weighted_projection(u, beta, grid: Grid, solve, dt, iterations: int):
-    """Solve div(beta grad(phi)) = div(u) / dt by PCG; returns (u - dt beta grad(phi), phi, grad(phi), rel).
+def weighted_projection(u, beta, grid: Grid, solve, dt, iterations: int, start=None):
+    """Solve div(beta grad(phi)) = div(u) / dt by PCG; returns (u - dt beta grad(phi), phi, grad(phi), rel,
+    departure).
 
     u, beta: face fields (3 arrays); solve: the constant-coefficient Poisson solver of
     :func:`~vigs_jax.fluid.pressure.poisson_solver` (the preconditioner and the start);
-    iterations: PCG iterations after the start (static). grad(phi): its face gradient (3
-    arrays; callers account the momentum the solids withheld with it). rel: the final
-    residual's norm relative to the right-hand side's (a scalar, for tests and diagnostics).
+    iterations: PCG iterations after the start (static). start: None, or a cell field [m^2/s^2]
+    added to the start (a warm start: the last step's ``departure``). grad(phi): its face
+    gradient (3 arrays; callers account the momentum the solids withheld with it). rel: the
+    final residual's norm relative to the right-hand side's (a scalar, for tests and
+    diagnostics). departure: phi minus the unconstrained projection's answer (the part of phi
+    the solids make; the next step's warm start).
     Cells whose six faces all have beta = 0 (inside a solid) have a zero row and a zero
     right-hand side (rigid motion is divergence-free): CG leaves them untouched.
     """
@@ -71,7 +75,11 @@ def weighted_projection(u, beta, grid: Grid, solve, dt, iterations: int):
         return -solve(r)
 
     b = -divergence(u, grid) / dt
-    phi = m_inv(b)
+    base = m_inv(b)
+    # the solids' part of phi changes little from one fluid step to the next: started from the last
+    # step's, 3 iterations leave a 3-4x smaller velocity error on the paper bed
+    # (validation/implicit_solve.py)
+    phi = base if start is None else base + start
     r = b - a_op(phi)
     z = m_inv(r)
     rz = jnp.vdot(r, z)
@@ -102,7 +110,7 @@ def weighted_projection(u, beta, grid: Grid, solve, dt, iterations: int):
     phi, r = update(carry)[:2] if iterations > 0 else carry[:2]
     rel = jnp.linalg.norm(r) / jnp.maximum(jnp.linalg.norm(b), jnp.finfo(b.dtype).tiny)
     g = gradient(phi, grid)
-    return tuple(u[c] - dt * beta[c] * g[c] for c in range(3)), phi, g, rel
+    return tuple(u[c] - dt * beta[c] * g[c] for c in range(3)), phi, g, rel, phi - base
 
 
 __all__ = ["penalised_velocity", "weighted_projection"]

@@ -47,6 +47,8 @@ class Hydro:
       held until the next fluid step (buoyancy is added by the coupled model).
     impulse: (3,) momentum the last velocity correction put into the fluid [kg m/s].
     cfl: () max |u_c| dt_f / dx of the last fluid step.
+    phi_ib: None, or (nx, ny, nz) the last implicit correction's pressure beyond the plain
+      projection's [m^2/s^2] (the warm start of ``ib_solver_warm_start``).
     """
 
     u: Any
@@ -57,6 +59,7 @@ class Hydro:
     torque: jnp.ndarray
     impulse: jnp.ndarray
     cfl: jnp.ndarray
+    phi_ib: Any = None
 
 
 
@@ -103,7 +106,7 @@ def ib_fluid_step(grid: Grid, h: Hydro, x, v, w, radius: float, rho, nu, dt, n_f
                   ddt_voidfraction: bool = False, iterations: int = 1, forcing: str = "cfdem",
                   sigma_ref: float = ib.SIGMA_REF, advection_substeps: int = 1, geom: Geometry | None = None,
                   force_timing: str = "start", solver_iterations: int = 10, n_free: int | None = None,
-                  advection_cfl: float = 0.0, slab=None) -> Hydro:
+                  advection_cfl: float = 0.0, slab=None, warm_start: bool = False) -> Hydro:
     """One fluid step with immersed spheres (steps 1-5 of the module docstring).
 
     Args:
@@ -135,6 +138,8 @@ def ib_fluid_step(grid: Grid, h: Hydro, x, v, w, radius: float, rho, nu, dt, n_f
       n_free: the leading spheres that move freely (forcing "implicit"; default ``n_force``).
       slab: a :class:`~vigs_jax.fluid.porous.Slab` (the layer as a moving porous slab) whose
         Darcy-Forchheimer resistance joins the implicit penalisation (forcing "implicit" only).
+      warm_start: forcing "implicit": the PCG starts from ``h.phi_ib`` (the last step's
+        correction beyond the plain projection) and the returned Hydro carries this step's.
       iterations: correction + projection passes (multi-direct forcing, Luo et al.
         2007). One pass (cfdemSolverIB, the default) leaves the projection's leak
         through the spheres: at d/dx = 8 the force on a sphere of a simple cubic
@@ -152,6 +157,10 @@ def ib_fluid_step(grid: Grid, h: Hydro, x, v, w, radius: float, rho, nu, dt, n_f
         raise ValueError(f"forcing 'implicit' solves the correction with the pressure in one pass and has no "
                          f"d(alpha)/dt source: iterations = {iterations} (must be 1), "
                          f"ddt_voidfraction = {ddt_voidfraction} (must be False)")
+    if warm_start and (forcing != "implicit" or h.phi_ib is None):
+        raise ValueError(f"a warm start needs forcing 'implicit' and a Hydro with phi_ib (the coupled model's "
+                         f"fluid.ib_solver_warm_start): forcing = {forcing!r}, phi_ib = "
+                         f"{'None' if h.phi_ib is None else 'set'}")
     if slab is not None and forcing != "implicit":
         raise ValueError(f"a porous slab is solved with the implicit penalisation: forcing = {forcing!r} "
                          f"(must be 'implicit')")
@@ -168,7 +177,7 @@ def ib_fluid_step(grid: Grid, h: Hydro, x, v, w, radius: float, rho, nu, dt, n_f
     u, p = navier_stokes.step(h.u, grid, solve, nu, dt, body, pu=pu, advection_substeps=advection_substeps,
                               advection_cfl=advection_cfl)
     source = (alpha - h.alpha) / dt if ddt_voidfraction else None
-    u2, impulse = u, 0.0
+    u2, impulse, phi_ib = u, 0.0, h.phi_ib
     visc = nu * dt / grid.dx**2
     if forcing == "implicit":
         c_free, c_fixed = geom.split
@@ -178,8 +187,10 @@ def ib_fluid_step(grid: Grid, h: Hydro, x, v, w, radius: float, rho, nu, dt, n_f
             # the free spheres' face fractions on every face (a wall axis' face 0 holds none)
             occ = tuple(ib.with_wall_face(t, grid, c) for c, (t, _) in enumerate(c_free))
             u_c, beta = porous.penalise(u_c, beta, grid, slab, h.u, nu, dt, occ)
-        u2, phi, g, _ = ib_implicit.weighted_projection(u_c, beta, grid, solve, dt, solver_iterations)
+        u2, phi, g, _, departure = ib_implicit.weighted_projection(
+            u_c, beta, grid, solve, dt, solver_iterations, h.phi_ib if warm_start else None)
         p = p + phi
+        phi_ib = departure if warm_start else h.phi_ib
         # what the solids put in: the penalty and the pressure they withheld, dt (1 - beta) grad(phi)
         # (a plain projection's grad(phi) sums to the walls' pressure force, not the solids')
         impulse = rho * grid.cell_volume * jnp.stack([jnp.sum(u_c[c] - u[c] + dt * (1.0 - beta[c]) * g[c])
@@ -204,7 +215,8 @@ def ib_fluid_step(grid: Grid, h: Hydro, x, v, w, radius: float, rho, nu, dt, n_f
             p = p + phi
     if force_timing == "end":
         f, t = ib.hydro_force(grid, cov_f, u2, p, rho, nu)
-    return h.set(u=u2, p=p, alpha=alpha, force=f, torque=t, impulse=impulse, cfl=max_cfl(u2, grid, dt))
+    return h.set(u=u2, p=p, alpha=alpha, force=f, torque=t, impulse=impulse, cfl=max_cfl(u2, grid, dt),
+                 phi_ib=phi_ib)
 
 
 def max_cfl(u, grid: Grid, dt):

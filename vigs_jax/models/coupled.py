@@ -97,7 +97,8 @@ class CoupledModel:
         n = self.scene.n_particles
         hydro = Hydro(u=(zeros, zeros, zeros), p=zeros, alpha=alpha, s_wall=s_wall,
                       force=jnp.zeros((n, 3), dt), torque=jnp.zeros((n, 3), dt),
-                      impulse=jnp.zeros((3,), dt), cfl=jnp.zeros((), dt))
+                      impulse=jnp.zeros((3,), dt), cfl=jnp.zeros((), dt),
+                      phi_ib=zeros if self.scene.fluid.ib_solver_warm_start else None)
         return CoupledState(dem=dem_state, fluid=hydro)
 
     def particles(self, state: CoupledState):
@@ -149,7 +150,7 @@ class CoupledModel:
                                  forcing=fl.ib_forcing, sigma_ref=fl.ib_sigma_ref,
                                  advection_substeps=fl.advection_substeps, force_timing=fl.force_timing,
                                  solver_iterations=fl.ib_solver_iterations, advection_cfl=fl.advection_cfl,
-                                 slab=slab)
+                                 slab=slab, warm_start=fl.ib_solver_warm_start)
 
         out = sub(state.fluid)
         if m > 1:

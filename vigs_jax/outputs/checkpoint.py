@@ -164,8 +164,12 @@ def load_state(group, template):
     nones = set(json.loads(group.attrs["none_paths"]))
     leaves, treedef = jax.tree_util.tree_flatten_with_path(template, is_leaf=_is_none)
     keys = [jax.tree_util.keystr(p) for p, _ in leaves]
-    if keys != saved:
-        missing = [k for k in keys if k not in saved]
+    # a None leaf the file predates (a field added since, unused by this model: e.g. Hydro.phi_ib
+    # without a warm start) is restored as None, so older run files still restart
+    absent = {k for k, (_, leaf) in zip(keys, leaves) if leaf is None and k not in saved}
+    nones |= absent
+    if [k for k in keys if k not in absent] != saved:
+        missing = [k for k in keys if k not in saved and k not in absent]
         extra = [k for k in saved if k not in keys]
         raise ValueError(f"{group.file.filename}: checkpoint {name} does not match the model's state: "
                          f"paths missing from the file {missing or 'none'}, in the file only {extra or 'none'}"
