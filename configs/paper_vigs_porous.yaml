@@ -36,6 +36,7 @@ fluid:
   layer_ergun: [150.0, 1.75]                  # Ergun; the resolved touching layer's Stokes term is ~4x
   ib_forcing: implicit                        # the slab and the side wall solved with the pressure
   ib_solver_iterations: 3
+  ib_solver_warm_start: true                  # from the last step's correction: 0.3 % rms velocity error, 4.4 % cold
   advection_substeps: 16                      # at most; ceil(CFL / 0.15) each step: at Table I's step E_TK
   advection_cfl: 0.15                         # 12 % above dt_f = 5e-5 s, 29 % with CFL 0.5 (docs/coupling_factors.md)
   max_cfl: 1.0                                # per advective sub-step

@@ -14,7 +14,9 @@ iterations against ``--reference`` iterations:
   * div_max: max |div U| dx / max |U| after the solve;
   * share of the squared velocity error on faces of the liquid inside the cylinder, of the wall's
     band (partly covered cells) and of the wall (fully covered cells), by the cells' static wall
-    fraction.
+    fraction;
+  * the same for the warm start (``fluid.ib_solver_warm_start``): the run continued with it, each
+    solve started from the departure the model's own last (3-iteration, warm) step left.
 
     python validation/implicit_solve.py RUN.h5 [--phases 8] [--every 17] [--json docs/implicit_solve.json]
 """
@@ -50,7 +52,7 @@ def penalised_field(model, state, params):
     return u_c, beta
 
 
-def errors(model, state, params, u_c, beta, reference: int) -> dict:
+def errors(model, state, params, u_c, beta, reference: int, start=None) -> dict:
     """The rows of one state: iterations -> error measures (see the module docstring)."""
     import jax
     import jax.numpy as jnp
@@ -66,19 +68,20 @@ def errors(model, state, params, u_c, beta, reference: int) -> dict:
     sw = np.asarray(state.fluid.s_wall)
     regions = {"liquid": sw < 1e-6, "wall_band": (sw >= 1e-6) & (sw < 1 - 1e-6), "wall": sw >= 1 - 1e-6}
 
-    def run(it):
-        un, _, _, rel, _ = jax.jit(lambda u, b: weighted_projection(u, b, g, solve, dt_f, it))(u_c, beta)
+    def run(it, warm=False):
+        un, _, _, rel, _ = jax.jit(lambda u, b, s: weighted_projection(u, b, g, solve, dt_f, it, s))(
+            u_c, beta, start if warm else None)
         div = jnp.max(jnp.abs(divergence(un, g))) * g.dx
         return np.stack([np.asarray(c) for c in un]), float(rel), float(div)
 
     ref, rel_ref, _ = run(reference)
     umax, urms = float(np.abs(ref).max()), float(np.sqrt(np.mean(ref**2)))
     out = {"umax": umax, "reference_iterations": reference, "reference_rel": rel_ref}
-    for it in ITERATIONS:
-        un, rel, div = run(it)
+    for it, warm in [(i, False) for i in ITERATIONS] + ([(i, True) for i in ITERATIONS] if start is not None else []):
+        un, rel, div = run(it, warm)
         e2 = (un - ref) ** 2
         tot = float(e2.sum())
-        out[str(it)] = {"rel": rel, "u_err_max": float(np.sqrt(e2.max())) / umax,
+        out[("warm_" if warm else "") + str(it)] = {"rel": rel, "u_err_max": float(np.sqrt(e2.max())) / umax,
                         "u_err_rms": float(np.sqrt(e2.mean())) / urms, "div_max": div / umax,
                         **{f"share_{k}": float(e2[:, m].sum()) / tot if tot > 0 else 0.0 for k, m in regions.items()}}
     return out
@@ -91,6 +94,7 @@ def main(argv=None) -> int:
     ap.add_argument("--every", type=int, default=17, help="fluid steps between them (17 ~ 1/8 cycle at 50 Hz)")
     ap.add_argument("--reference", type=int, default=60, help="PCG iterations of the reference solve")
     ap.add_argument("--json", default="docs/implicit_solve.json")
+    ap.add_argument("--warm", action="store_true", help="also the warm start (the run continued with it)")
     args = ap.parse_args(argv)
 
     import jax
@@ -105,6 +109,17 @@ def main(argv=None) -> int:
     model = build(cfg.scene)
     params = runner.device_params(cfg.params)
     state, t0 = io.load_checkpoint(args.run, model, params)
+    if args.warm and not cfg.scene.fluid.ib_solver_warm_start:
+        import dataclasses
+
+        import jax.numpy as jnp
+
+        # the run continued with the warm start: its departure field starts at zero
+        fl = dataclasses.replace(cfg.scene.fluid, ib_solver_warm_start=True)
+        model = build(dataclasses.replace(cfg.scene, fluid=fl))
+        state = state.set(fluid=state.fluid.set(phi_ib=jnp.zeros_like(state.fluid.p)))
+        state = jax.jit(lambda s: model.advance(s, params, model.n_couple * 5))(state)  # 5 warm steps first
+        t0 += 5 * model.n_couple * float(cfg.params.dt)
     adv = jax.jit(lambda s: model.advance(s, params, model.n_couple * args.every))
     rows = []
     for k in range(args.phases):
@@ -114,13 +129,15 @@ def main(argv=None) -> int:
         y, vy = model.wall_offset(state.dem.phase, params)
         row = {"t": float(t0 + k * args.every * model.n_couple * float(cfg.params.dt)),
                "layer_offset_m": float(y), "layer_speed_m_s": float(vy),
-               **errors(model, state, params, u_c, beta, args.reference)}
+               **errors(model, state, params, u_c, beta, args.reference,
+                        state.fluid.phi_ib if args.warm else None)}
         rows.append(row)
         print(json.dumps({"t": row["t"], "layer_speed_m_s": row["layer_speed_m_s"], "umax": row["umax"],
                           **{it: {q: round(row[str(it)][q], 4) for q in ("rel", "u_err_max", "u_err_rms")}
-                             for it in ("1", "3", "5", "10")}}), flush=True)
-    summary = {str(it): {q: float(np.max([r[str(it)][q] for r in rows])) for q in ("u_err_max", "u_err_rms", "div_max")}
-               for it in ITERATIONS}
+                             for it in ("1", "3", "10") + (("warm_1", "warm_3") if args.warm else ())}}), flush=True)
+    kinds = [str(it) for it in ITERATIONS] + ([f"warm_{it}" for it in ITERATIONS] if args.warm else [])
+    summary = {k: {q: float(np.max([r[k][q] for r in rows])) for q in ("u_err_max", "u_err_rms", "div_max")}
+               for k in kinds}
     with open(args.json, "w") as f:
         json.dump({"run": args.run, "config_iterations": cfg.scene.fluid.ib_solver_iterations,
                    "worst_over_phases": summary, "rows": rows}, f, indent=1)

@@ -161,7 +161,8 @@ def cmd_validate(args) -> int:
     fl = cfg.scene.fluid
     if fl is not None:
         dt_f = float(cfg.params.dt) * fl.coupling_interval
-        ib_text = (f"IB '{fl.ib_forcing}' ({fl.ib_solver_iterations} PCG iterations)" if fl.ib_forcing == "implicit"
+        warm = ", each from the last step's correction" if fl.ib_solver_warm_start else ""
+        ib_text = (f"IB '{fl.ib_forcing}' ({fl.ib_solver_iterations} PCG iterations{warm})" if fl.ib_forcing == "implicit"
                    else f"IB '{fl.ib_forcing}', {fl.ib_iterations} pass(es)")
         adv = (f"up to {fl.advection_substeps} advective sub-steps at CFL {fl.advection_cfl:g} each"
                if fl.advection_cfl > 0 else f"{fl.advection_substeps} advective sub-step(s)")
