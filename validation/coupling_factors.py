@@ -104,6 +104,8 @@ POINTS.update({"poradv_c5": {"fluid": {**_PORADV, "coupling_interval": 5}},
                # the same 3 iterations started from the last step's correction (fluid.ib_solver_warm_start)
                "porwarm_c15": {"fluid": {**_PORADV, "ib_solver_warm_start": True}},
                "porwarm_c5": {"fluid": {**_PORADV, "ib_solver_warm_start": True, "coupling_interval": 5}},
+               "porwarm_c5_dt5e-6": {"fluid": {**_PORADV, "ib_solver_warm_start": True, "coupling_interval": 5},
+                                     "time": {"dt": 5e-6}},
                # one warm iteration: on the paper bed as accurate as 3 cold ones (validation/implicit_solve.py)
                "porwarm1_c15": {"fluid": {**_PORADV, "ib_solver_warm_start": True, "ib_solver_iterations": 1}}})
 CONSISTENT_REF = "cons_c5_dt5e-6"
@@ -190,6 +192,7 @@ WHAT = {
     "poradv10_c15": "poradv_c15 with 10 PCG iterations (the implicit solve's own error)",
     "porwarm_c15": "poradv_c15 with its 3 PCG iterations started from the last step's correction",
     "porwarm_c5": "porwarm_c15 at dt_f = 5e-5 s",
+    "porwarm_c5_dt5e-6": "porwarm_c15 at dt_f = 2.5e-5 s (DEM dt 5e-6 s)",
     "porwarm1_c15": "porwarm_c15 with 1 PCG iteration", "por4x_c15": "por_c15 with Ergun's constants 4x (600, 7.0)", "por_c5_dt5e-6": "por_c15 at dt_f = 2.5e-5 s (DEM dt 5e-6 s)",
     "c15_sub3": "fluid in 3 sub-steps per interval (fluid time error removed, coupling lag kept)",
     "c15_ib2": "2 correction + projection passes (blend applied twice)",
