@@ -36,15 +36,18 @@ def test_unit_weights_give_the_plain_projection():
     assert float(rel) < 1e-10
 
 
+def _random_problem():
+    """A 4 x 5 x 4 closed box, a random field and beta in [0.02, 1]: (grid, solve, u, beta, dt)."""
+    grid = Grid((4, 5, 4), 0.1)
+    rng = np.random.default_rng(2)
+    beta = tuple(jnp.asarray(rng.uniform(0.02, 1.0, grid.shape)) for _ in range(3))
+    return grid, poisson_solver(grid, "float64"), _field(grid, 1), beta, 0.01
+
+
 def test_weighted_projection_equals_a_dense_solve():
     """div(beta grad phi) = div(u)/dt with beta in [0.02, 1] on a 4 x 5 x 4 closed box:
     PCG (40 iterations) against the dense least-squares solution, and div U = 0 after it."""
-    grid = Grid((4, 5, 4), 0.1)
-    solve = poisson_solver(grid, "float64")
-    u = _field(grid, 1)
-    rng = np.random.default_rng(2)
-    beta = tuple(jnp.asarray(rng.uniform(0.02, 1.0, grid.shape)) for _ in range(3))
-    dt = 0.01
+    grid, solve, u, beta, dt = _random_problem()
     n = int(np.prod(grid.shape))
 
     def a_op(q):
@@ -134,12 +137,7 @@ def test_warm_start_carries_the_solve_over_steps():
     answer (restarted CG), the error falling every time, by ~0.7 per repeat. Measured (float64,
     4 x 5 x 4, beta in [0.02, 1]): max phi error 0.28 of max |phi| after one cold iteration,
     1.5e-5 after 25 warm repeats, 8.6e-8 after 40."""
-    grid = Grid((4, 5, 4), 0.1)
-    solve = poisson_solver(grid, "float64")
-    u = _field(grid, 1)
-    rng = np.random.default_rng(2)
-    beta = tuple(jnp.asarray(rng.uniform(0.02, 1.0, grid.shape)) for _ in range(3))
-    dt = 0.01
+    grid, solve, u, beta, dt = _random_problem()
     _, ref, _, _, _ = ib_implicit.weighted_projection(u, beta, grid, solve, dt, 60)
     ref = np.asarray(ref)
 
