@@ -98,31 +98,23 @@ def main():
         fl = dem.scene.fluid
         if fl.ib_forcing == "implicit":
             # the implicit path's parts (the last variant's scene; the porous layer's if it has one)
-            from vigs_jax.fluid import ib_implicit, porous
-            from vigs_jax.fluid.ib_step import geometry
+            from vigs_jax.fluid import ib_implicit
+            from vigs_jax.fluid.ib_step import geometry, implicit_penalty
 
             geo = geometry(g, x, v, w, dem.scene.radius, h.s_wall, dem.scene.n_particles)
-            c_free, c_fixed = geo.split
-            visc = nu * dt_f / g.dx**2
             slab = dem.layer_slab(state.dem, params) if dem.porous_layer else None
-            u_b = ib.correct_velocity_consistent(h.u, g, c_free, visc, dt_f, fl.ib_sigma_ref)
-            u_c, beta = ib_implicit.penalised_velocity(u_b, g, c_fixed, visc, dt_f, fl.ib_sigma_ref)
 
             def penal(u):
-                u_c, beta = ib_implicit.penalised_velocity(u, g, c_fixed, visc, dt_f, fl.ib_sigma_ref)
-                if slab is not None:
-                    occ = tuple(ib.with_wall_face(t, g, c) for c, (t, _) in enumerate(c_free))
-                    u_c, beta = porous.penalise(u_c, beta, g, slab, h.u, nu, dt_f, occ)
-                return u_c, beta
+                return implicit_penalty(g, u, geo, nu, dt_f, fl.ib_sigma_ref, slab, h.u)
+
+            u_c, beta = penal(h.u)
 
             tests.update({
                 "solve": (solve, h.p),
                 "geometry_split": (lambda x: geometry(g, x, v, w, dem.scene.radius, h.s_wall, dem.scene.n_particles), x),
                 "predictor_scene": (lambda u: navier_stokes.predictor(
                     u, g, nu, dt_f, advection_substeps=fl.advection_substeps, advection_cfl=fl.advection_cfl), h.u),
-                "consistent_blend_free": (lambda u: ib.correct_velocity_consistent(u, g, c_free, visc, dt_f,
-                                                                                   fl.ib_sigma_ref), h.u),
-                "penalise(+slab)": (penal, u_b),
+                "blend_and_penalties": (penal, h.u),
                 f"weighted_projection_{fl.ib_solver_iterations}": (
                     lambda u: ib_implicit.weighted_projection(u, beta, g, solve, dt_f, fl.ib_solver_iterations), u_c),
                 "fluid_step_model": (lambda s: dem.fluid_step(s, params), state),

@@ -31,25 +31,19 @@ ITERATIONS = (0, 1, 2, 3, 5, 10)
 def penalised_field(model, state, params):
     """(U_pen, beta) of the fluid step the coupled model would take from ``state`` (the implicit path of
     fluid/ib_step.py up to the weighted projection)."""
-    from vigs_jax.fluid import ib, ib_implicit, navier_stokes, porous
-    from vigs_jax.fluid.ib_step import geometry
+    from vigs_jax.fluid import navier_stokes
+    from vigs_jax.fluid.ib_step import geometry, implicit_penalty
     from vigs_jax.fluid.pressure import poisson_solver
 
     g, fl, d, h = model.grid, model.scene.fluid, state.dem, state.fluid
     dt_f = params.dt * model.n_couple
     x, v, w = (d.pos, d.vel, d.omega) if model.porous_layer else model.all_motion(d, params)
     geo = geometry(g, x, v, w, model.scene.radius, h.s_wall, model.scene.n_particles)
-    c_free, c_fixed = geo.split
     nu = params.viscosity
-    visc = nu * dt_f / g.dx**2
     u, _ = navier_stokes.step(h.u, g, poisson_solver(g, str(x.dtype)), nu, dt_f,
                               advection_substeps=fl.advection_substeps, advection_cfl=fl.advection_cfl)
-    u_b = ib.correct_velocity_consistent(u, g, c_free, visc, dt_f, fl.ib_sigma_ref)
-    u_c, beta = ib_implicit.penalised_velocity(u_b, g, c_fixed, visc, dt_f, fl.ib_sigma_ref)
-    if model.porous_layer:
-        occ = tuple(ib.with_wall_face(t, g, c) for c, (t, _) in enumerate(c_free))
-        u_c, beta = porous.penalise(u_c, beta, g, model.layer_slab(d, params), h.u, nu, dt_f, occ)
-    return u_c, beta
+    slab = model.layer_slab(d, params) if model.porous_layer else None
+    return implicit_penalty(g, u, geo, nu, dt_f, fl.ib_sigma_ref, slab, h.u)
 
 
 def errors(model, state, params, u_c, beta, reference: int, start=None) -> dict:

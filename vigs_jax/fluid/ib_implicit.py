@@ -97,9 +97,9 @@ def weighted_projection(u, beta, grid: Grid, solve, dt, iterations: int, start=N
         return phi + al * p, r - al * ap, go
 
     def body(_, carry):
+        *_, p, rz = carry
         phi, r, go = update(carry)
         z = m_inv(r)
-        rz, p = carry[4], carry[3]
         rz2 = jnp.vdot(r, z)
         p = jnp.where(go, z + (rz2 / jnp.where(go, rz, 1.0)) * p, p)
         return phi, r, z, p, jnp.where(go, rz2, rz)

@@ -102,6 +102,22 @@ def geometry(grid: Grid, x, v, w, radius: float, s_wall, n_free: int | None = No
     return Geometry(cov=cov, coeffs=None, alpha=alpha, split=split)
 
 
+def implicit_penalty(grid: Grid, u, geom: Geometry, nu, dt, sigma_ref: float, slab=None, u_ref=None):
+    """(U_pen, beta) of forcing "implicit" on the projected field ``u`` (3 face arrays) [m/s]: the free
+    spheres' consistent blend, then the penalty of the prescribed solids and the wall (``geom.split``)
+    and, with a :class:`~vigs_jax.fluid.porous.Slab` ``slab``, its Darcy-Forchheimer rate (its speed
+    from ``u_ref``, the step's start field). nu [m^2/s]; dt: fluid step [s]."""
+    c_free, c_fixed = geom.split
+    visc = nu * dt / grid.dx**2
+    u_b = ib.correct_velocity_consistent(u, grid, c_free, visc, dt, sigma_ref)
+    u_c, beta = ib_implicit.penalised_velocity(u_b, grid, c_fixed, visc, dt, sigma_ref)
+    if slab is not None:
+        # the free spheres' face fractions on every face (a wall axis' face 0 holds none)
+        occ = tuple(ib.with_wall_face(t, grid, c) for c, (t, _) in enumerate(c_free))
+        u_c, beta = porous.penalise(u_c, beta, grid, slab, u_ref, nu, dt, occ)
+    return u_c, beta
+
+
 def ib_fluid_step(grid: Grid, h: Hydro, x, v, w, radius: float, rho, nu, dt, n_force=None, body=None,
                   ddt_voidfraction: bool = False, iterations: int = 1, forcing: str = "cfdem",
                   sigma_ref: float = ib.SIGMA_REF, advection_substeps: int = 1, geom: Geometry | None = None,
@@ -180,13 +196,7 @@ def ib_fluid_step(grid: Grid, h: Hydro, x, v, w, radius: float, rho, nu, dt, n_f
     u2, impulse, phi_ib = u, 0.0, h.phi_ib
     visc = nu * dt / grid.dx**2
     if forcing == "implicit":
-        c_free, c_fixed = geom.split
-        u_b = ib.correct_velocity_consistent(u, grid, c_free, visc, dt, sigma_ref)
-        u_c, beta = ib_implicit.penalised_velocity(u_b, grid, c_fixed, visc, dt, sigma_ref)
-        if slab is not None:
-            # the free spheres' face fractions on every face (a wall axis' face 0 holds none)
-            occ = tuple(ib.with_wall_face(t, grid, c) for c, (t, _) in enumerate(c_free))
-            u_c, beta = porous.penalise(u_c, beta, grid, slab, h.u, nu, dt, occ)
+        u_c, beta = implicit_penalty(grid, u, geom, nu, dt, sigma_ref, slab, h.u)
         u2, phi, g, _, departure = ib_implicit.weighted_projection(
             u_c, beta, grid, solve, dt, solver_iterations, h.phi_ib if warm_start else None)
         p = p + phi
@@ -232,4 +242,5 @@ def buoyancy(radius: float, rho_f, gravity, dtype):
     return (-rho_f * vol * gravity).astype(dtype)
 
 
-__all__ = ["Geometry", "Hydro", "buoyancy", "fluid_fraction", "geometry", "ib_fluid_step", "max_cfl"]
+__all__ = ["Geometry", "Hydro", "buoyancy", "fluid_fraction", "geometry", "ib_fluid_step", "implicit_penalty",
+           "max_cfl"]
