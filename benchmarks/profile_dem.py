@@ -3,7 +3,9 @@
 Each part is jitted as a loop of its own and timed on the same fluidised state (best of
 ``--repeats`` after a warm-up): the whole step as the driver runs it, the step without
 the list check, the contact evaluation, its pair and wall halves, one list rebuild,
-the skin test, and the rebuild rate of the whole step's loop. Pin it to one core to
+the skin test, and the rebuild rate of the whole step's loop. "No prefixes" is the
+step over every slot of its buffers (the single-scene step tests only the list's used
+prefix and runs the law on the touching slots' shortest prefix, forces.py). Pin it to one core to
 compare with serial LIGGGHTS: ``taskset -c 0 python benchmarks/profile_dem.py --state RUN.h5``.
 
     python benchmarks/profile_dem.py --state RUN.h5 [--steps 2000] [--json out.json]
@@ -56,8 +58,17 @@ def main(argv=None) -> int:
         return dem.step(s, params), c + need.astype(jnp.int32)
 
     # every loop advances the bed (a loop of a function of a fixed state would be hoisted)
+    def static_step(s):  # every slot of the list and of the touching buffer, as before 2026-12-23
+        s = integrator.kick_drift(dem, s, params)
+        s = lists.maybe_rebuild(dem, s, params)
+        return integrator.force_kick(dem, s, params, None, False) if bounded else integrator.force_kick(dem, s, params)
+
+    import inspect
+
+    bounded = "bounded" in inspect.signature(integrator.force_kick).parameters  # absent in older checkouts
     parts = {
         "step (as the driver runs it)": loop(lambda s: dem.step(s, params)),
+        "step over every slot (no prefixes)": loop(static_step),
         "step without the list check (stale list: timing only)":
             loop(lambda s: integrator.force_kick(dem, integrator.kick_drift(dem, s, params), params)),
         "kick + drift only": loop(lambda s: integrator.kick_drift(dem, s, params)),
@@ -109,6 +120,8 @@ def main(argv=None) -> int:
         st = sizing.resize(dem, state, params, Capacities(p_, k_, w_, None))
         got = sizing.capacities(st)
         res[f"step at {got.pairs} / {got.active} / {got.walls} slots"] = us_per_step(step_loop, st)
+        res[f"step at {got.pairs} / {got.active} / {got.walls} slots, no prefixes"] = us_per_step(
+            parts["step over every slot (no prefixes)"], st)
     caps = dem.capacities(state)
     step_us = res["step (as the driver runs it)"]
     n_free = cfg.scene.n_particles

@@ -138,6 +138,65 @@ def _converging_column():
     return setup(c, pos, vel=vel)
 
 
+def test_bounded_step_equals_the_whole_list():
+    """The single-scene step that tests only the used prefix of the pair list and runs the
+    law on the shortest prefix of touching slots (``bounded``, forces.py) gives the same
+    trajectory, bit for bit, as the step over every slot, on buffers with a settled bed's
+    slack."""
+    from vigs_jax.dem.forces import law_prefix, prefix_sizes
+
+    cfg, dem, p, s = _converging_column()
+    big = dem.reallocate(s, p, factor=16.0)
+    caps = dem.capacities(big)
+    assert prefix_sizes(caps.pairs, 512, 2**0.5, 2) and law_prefix(caps.active), caps
+
+    def run(bounded, n=400):
+        def step(_, c):
+            x, rebuilds = c
+            x = integrator.kick_drift(dem, x, p)
+            again = lists.needs_rebuild(dem, x, p)
+            x = lists.maybe_rebuild(dem, x, p)
+            return integrator.force_kick(dem, x, p, None, bounded), rebuilds + again
+        return jax.jit(lambda x: jax.lax.fori_loop(0, n, step, (x, 0)))(big)
+
+    (a, rebuilds), (b, _) = run(True), run(False)
+    assert int(a.error) == 0 and int(jnp.sum(a.pair_touch)) > 5 and int(rebuilds) >= 3
+    for name in ("pos", "vel", "omega", "pair_shear", "pair_touch", "wall_shear", "counts"):
+        np.testing.assert_array_equal(np.asarray(getattr(a, name)), np.asarray(getattr(b, name)), err_msg=name)
+
+
+def test_pair_forces_on_prefixes_equal_the_whole_list():
+    """forces.pair_forces with static prefixes of the list and of the touching slots equals
+    the evaluation over every slot at every state of a relaxing compressed bed, whose used
+    slots and touching pairs cross the prefixes given (both branches of each switch)."""
+    from vigs_jax.dem import forces
+
+    cfg, dem, p, s = setup(_bed_config(), _compressed_bed())
+    s = dem.reallocate(s, p, factor=4.0)
+    whole = jax.jit(lambda x: forces.pair_forces(dem, x, p))
+    short = jax.jit(lambda x: forces.pair_forces(dem, x, p, (96, 128), (16, 32)))
+    seen = set()
+    for _ in range(12):
+        s = dem.advance(s, p, 30)
+        used, touching = int(jnp.sum(s.nbr.idx[0] < dem.spec.n_total)), int(jnp.sum(s.pair_touch))
+        seen.add((sum(used > x for x in (96, 128)), sum(min(touching, s.pair_active.shape[0]) > x for x in (16, 32))))
+        w, g = whole(s), short(s)
+        for name, x, y in zip(w._fields, w, g):
+            if x is not None:
+                np.testing.assert_array_equal(np.asarray(x), np.asarray(y), err_msg=name)
+    assert {u for u, _ in seen} >= {1, 2} and {k for _, k in seen} >= {0, 1}, seen
+
+
+def test_prefix_sizes():
+    """The bounded step's static prefixes: multiples of 64, ascending, below the buffer."""
+    from vigs_jax.dem.forces import law_prefix, prefix_sizes
+
+    assert prefix_sizes(2944, 512, 2**0.5, 3) == (1088, 1472, 2112)
+    assert prefix_sizes(5824, 512, 2**0.5, 2) == (2944, 4160)
+    assert prefix_sizes(600, 512, 2**0.5, 2) == ()           # 600 / sqrt(2) < 512: none
+    assert law_prefix(384) == (128,) and law_prefix(2944) == (384,) and law_prefix(200) == ()
+
+
 @pytest.mark.slow  # CI time: 88 s; test_sweep's batch overflow replay stays in CI
 def test_overflow_reallocates_and_replays_exactly():
     cfg, dem, p, s = _converging_column()
@@ -298,7 +357,8 @@ def test_fit_shrinks_only_where_the_steps_left_pay_for_a_program():
     big = dem.reallocate(s, p, factor=4.0)
     have = sizing.capacities(big)
     slots = [h - q for h, q in zip(have[:3], sizing.capacities(s)[:3])]
-    saved = sum(c * d for c, d in zip(sizing.SLOT_COST[:3], slots))   # per step [s], roughly
+    cost = sizing.SLOT_COST_BOUNDED if dem.bounded else sizing.SLOT_COST
+    saved = sum(c * d for c, d in zip(cost[:3], slots))   # per step [s], roughly
     few = int(0.2 * sizing.PROGRAM_COST / saved)
     assert sizing.capacities(sizing.fit(dem, big, p, remaining_steps=few)) == have
     for left in (100 * few, None):

@@ -86,6 +86,7 @@ def test_choices_by_backend(monkeypatch):
     cpu, gpu = _platform.choices("cpu"), _platform.choices("gpu")
     assert cpu.batched_rebuild == "members" and gpu.batched_rebuild == "all"
     assert cpu.fit_every == 1 and gpu.fit_every > 1
+    assert cpu.bounded_pairs and not gpu.bounded_pairs
     assert _platform.choices().backend == jax.default_backend()
     monkeypatch.setenv("VIGS_BACKEND_CHOICES", "gpu")
     assert _platform.choices() == gpu

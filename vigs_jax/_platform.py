@@ -180,10 +180,15 @@ class Choices(NamedTuple):
     #: VWGI interpolation as two jitted programs (slots, then sums: 2x faster on CPU)
     #: or as one (accelerators: one launch sequence, no intermediate round trip)
     vwgi_two_programs: bool
+    #: a single scene's DEM step tests only the used prefix of its pair list, chosen by a
+    #: ``lax.switch`` per step (CPU: the step's cost follows the list's occupancy, so a
+    #: list sized for the settled bed needs no shrink and no new program; GPU: a
+    #: conditional reads its branch index back to the host at every step)
+    bounded_pairs: bool = False
 
 
 _CPU = Choices("cpu", batched_rebuild="members", fit_every=1, max_abs_bits=True, analysis_threads=True,
-               vwgi_two_programs=True)
+               vwgi_two_programs=True, bounded_pairs=True)
 _GPU = Choices("gpu", batched_rebuild="all", fit_every=20, max_abs_bits=False, analysis_threads=False,
                vwgi_two_programs=False)
 

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
+import jax
 import jax.numpy as jnp
 from jax_md.partition import PartitionErrorCode as PEC
 
@@ -60,8 +61,72 @@ class PairOut(NamedTuple):
     y_mid: jnp.ndarray       # (K,) pair midpoint height [m]
 
 
-def pair_forces(dem, state: State, params) -> PairOut:
-    """Sphere-sphere and sphere-layer contacts of the list, the law run on the touching slots only."""
+def _touch_test(allpos, idx, rad, ntot):
+    """(S,) bool: the slots of ``idx`` (2, S) whose spheres overlap."""
+    i, j = idx[0], idx[1]
+    valid = i < ntot
+    dr = allpos[jnp.where(valid, i, 0)] - allpos[jnp.where(valid, j, 0)]
+    r2 = jnp.sum(dr * dr, axis=-1)
+    ok = valid & (r2 > 0)
+    return jnp.where(ok, 2.0 * rad - jnp.sqrt(jnp.where(ok, r2, 1.0)), -1.0) > 0
+
+
+def _touching_slots(allpos, idx, rad, ntot, k: int, prefixes=()):
+    """The touching slots of the list ``idx`` (2, C): touch (C,) bool, act (K,) int32
+    their slots in order (empty = C), () int32 how many touch.
+
+    The list is compacted (its used slots come first, cells.py), so with ``prefixes``
+    (ascending static sizes < C) only the shortest prefix that holds every used slot is
+    tested, chosen by ``lax.switch``: the per-step cost follows what the list holds, not
+    its capacity (a settled bed's list is 2-3x a fluidised one's; without this the slack
+    cost ~13 ns per slot per step on this CPU, or a shrink and a new program). Under
+    ``vmap`` a switch runs every branch, so batched steps pass no prefixes."""
+    cap = idx.shape[1]
+
+    def upto(size):
+        def run(ix):
+            t = _touch_test(allpos, ix[:, :size], rad, ntot)
+            act = first_true(t, k, cap)  # jnp.nonzero's result, cheaper on CPU (cells.py)
+            return jnp.pad(t, (0, cap - size)), act.astype(jnp.int32), jnp.sum(t, dtype=jnp.int32)
+        return run
+
+    sizes = [s for s in prefixes if 0 < s < cap] + [cap]
+    if len(sizes) == 1:
+        return upto(cap)(idx)
+    used = jnp.sum(idx[0] < ntot, dtype=jnp.int32)
+    which = jnp.sum(used > jnp.asarray(sizes[:-1], jnp.int32), dtype=jnp.int32)
+    return jax.lax.switch(which, [upto(s) for s in sizes], idx)
+
+
+def prefix_sizes(cap: int, smallest: int = 512, ratio: float = 2.0, most: int = 3) -> tuple:
+    """The static prefixes of a buffer of ``cap`` slots that a single scene's step may use:
+    ``cap`` divided by powers of ``ratio`` (multiples of 64), at least ``smallest``, at most
+    ``most`` of them (each is a branch of the compiled step)."""
+    sizes = set()
+    for e in range(1, most + 1):
+        size = -(-int(cap / ratio**e) // 64) * 64
+        if size < smallest:
+            break
+        sizes.add(size)
+    return tuple(sorted(sizes - {cap}))
+
+
+def law_prefix(k: int) -> tuple:
+    """The one short prefix of K touching slots the bounded step's law may run on: an
+    eighth of K, at least 128 slots, where that is at most half of K (a fluidised paper
+    bed touches ~100 pairs of the 384 its buffer holds, the settled bed ~2000 of 2944)."""
+    size = max(128, -(-k // (8 * 64)) * 64)
+    return (size,) if 2 * size <= k else ()
+
+
+def pair_forces(dem, state: State, params, prefixes=(), k_prefixes=()) -> PairOut:
+    """Sphere-sphere and sphere-layer contacts of the list, the law run on the touching slots only.
+
+    ``prefixes`` (ascending static sizes below the list's C slots): test only the shortest
+    prefix of the list that holds its used slots (:func:`_touching_slots`); ``k_prefixes``
+    (below the K touching slots): run the law only on the shortest prefix of the touching
+    slots that holds every touching pair. Both by ``lax.switch`` (differentiable), so a
+    step costs what the bed holds, not what its buffers could hold."""
     sc = dem.scene
     n, ntot = sc.n_particles, dem.spec.n_total
     dtp = state.pos.dtype
@@ -74,52 +139,58 @@ def pair_forces(dem, state: State, params) -> PairOut:
         idx = jnp.full((2, 1), ntot, idx.dtype)
         shear = jnp.zeros((1, 3), dtp)
         roll = None if roll is None else jnp.zeros((1, 3), dtp)
-    i, j = idx[0], idx[1]
-    cap = i.shape[0]
-    valid = i < ntot
-    ii, jj = jnp.where(valid, i, 0), jnp.where(valid, j, 0)
-    dr = allpos[ii] - allpos[jj]
-    r2 = jnp.sum(dr * dr, axis=-1)
-    ok = valid & (r2 > 0)
-    delta = jnp.where(ok, 2.0 * rad - jnp.sqrt(jnp.where(ok, r2, 1.0)), -1.0)
-    touch = delta > 0
-    # Compact the touching slots (K of C) and run the contact law on those only.
+    cap = idx.shape[1]
     k = state.pair_active.shape[0]
-    act = first_true(touch, k, cap)  # jnp.nonzero's result, cheaper on CPU (cells.py)
-    act = act.astype(jnp.int32)
-    on = act < cap
-    sl = jnp.where(on, act, 0)
-    aij = jnp.stack([ii, jj], axis=1)[sl]
-    ai, aj = aij[:, 0], aij[:, 1]
-    # one gather of (position, velocity, spin) rows per side: XLA's CPU gathers cost
-    # mostly per index; the slot's distance is recomputed from them (same operations)
+    touch, act, n_touch = _touching_slots(allpos, idx, rad, ntot, k, prefixes)
     motion = jnp.concatenate([allpos, allvel, allomega], axis=1)
-    mi, mj = motion[ai], motion[aj]
-    a_dr = mi[:, :3] - mj[:, :3]
-    a_r2 = jnp.sum(a_dr * a_dr, axis=-1)
-    a_ok = on & (a_r2 > 0)
-    a_r = jnp.sqrt(jnp.where(a_ok, a_r2, 1.0))
-    a_delta = jnp.where(a_ok, 2.0 * rad - a_r, -1.0)
-    ones = jnp.ones_like(a_delta)
-    m_eff = layer_pair_mass(sc, m, aj >= n, ones)
-    out = contact_forces(a_delta, a_dr / a_r[:, None], mi[:, 3:6], mj[:, 3:6], mi[:, 6:], mj[:, 6:],
-                         rad * ones, rad * ones, 0.5 * rad * ones, m_eff, False,
-                         shear[sl], None if roll is None else roll[sl], _material(params), params.dt,
-                         **_law_options(sc))
-    # force and torque on both spheres of every slot as one scatter of (2K, 6) rows:
-    # XLA's CPU scatter is a serial loop whose cost is mostly per index (four scatters
-    # of (K, 3) cost ~2x this one); the order of the additions into a sphere's row is
-    # that of the four scatters (i's rows first, then j's)
-    seg = jnp.concatenate([jnp.where(on, ai, ntot), jnp.where(on, aj, ntot)])
-    upd = jnp.concatenate([jnp.concatenate([out.force_i, out.torque_i], axis=1),
-                           jnp.concatenate([-out.force_i, out.torque_j], axis=1)])
-    ft = jnp.zeros((ntot + 1, 6), dtp).at[seg].add(upd)
-    f_all, t_all = ft[:, :3], ft[:, 3:]
-    scatter = lambda a: jnp.zeros((cap0,) + a.shape[1:], a.dtype).at[act].set(a, mode="drop")  # noqa: E731
-    prev = jnp.concatenate([state.pair_touch, jnp.zeros((cap - cap0,), bool)])[sl]
-    return PairOut(f_all[:n], t_all[:n], scatter(out.shear), None if out.roll is None else scatter(out.roll),
-                   touch[:cap0], act, jnp.sum(touch) > k, a_delta, on & ~prev, on & (aj >= n),
-                   0.5 * (mi[:, 1] + mj[:, 1]))
+    mat = _material(params)
+
+    def law_on(size):  # the contact law on the first ``size`` touching slots
+        def run(act_all):
+            act_k = act_all[:size]
+            on = act_k < cap
+            sl = jnp.where(on, act_k, 0)
+            aij = idx[:, sl]
+            ai, aj = jnp.where(on, aij[0], 0), jnp.where(on, aij[1], 0)
+            # one gather of (position, velocity, spin) rows per side: XLA's CPU gathers cost
+            # mostly per index; the slot's distance is recomputed from them (same operations)
+            mi, mj = motion[ai], motion[aj]
+            a_dr = mi[:, :3] - mj[:, :3]
+            a_r2 = jnp.sum(a_dr * a_dr, axis=-1)
+            a_ok = on & (a_r2 > 0)
+            a_r = jnp.sqrt(jnp.where(a_ok, a_r2, 1.0))
+            a_delta = jnp.where(a_ok, 2.0 * rad - a_r, -1.0)
+            ones = jnp.ones_like(a_delta)
+            m_eff = layer_pair_mass(sc, m, aj >= n, ones)
+            out = contact_forces(a_delta, a_dr / a_r[:, None], mi[:, 3:6], mj[:, 3:6], mi[:, 6:], mj[:, 6:],
+                                 rad * ones, rad * ones, 0.5 * rad * ones, m_eff, False,
+                                 shear[sl], None if roll is None else roll[sl], mat, params.dt,
+                                 **_law_options(sc))
+            # force and torque on both spheres of every slot as one scatter of (2K, 6) rows:
+            # XLA's CPU scatter is a serial loop whose cost is mostly per index (four scatters
+            # of (K, 3) cost ~2x this one); the order of the additions into a sphere's row is
+            # that of the four scatters (i's rows first, then j's)
+            seg = jnp.concatenate([jnp.where(on, ai, ntot), jnp.where(on, aj, ntot)])
+            upd = jnp.concatenate([jnp.concatenate([out.force_i, out.torque_i], axis=1),
+                                   jnp.concatenate([-out.force_i, out.torque_j], axis=1)])
+            ft = jnp.zeros((ntot + 1, 6), dtp).at[seg].add(upd)
+            scatter = lambda a: jnp.zeros((cap0,) + a.shape[1:], a.dtype).at[act_k].set(a, mode="drop")  # noqa: E731
+            prev = jnp.concatenate([state.pair_touch, jnp.zeros((cap - cap0,), bool)])[sl]
+            pad = lambda a, v: jnp.pad(a, (0, k - size), constant_values=v)  # noqa: E731
+            return (ft[:n], scatter(out.shear), None if out.roll is None else scatter(out.roll),
+                    pad(a_delta, -1.0), pad(on & ~prev, False), pad(on & (aj >= n), False),
+                    pad(jnp.where(on, 0.5 * (mi[:, 1] + mj[:, 1]), 0.0), 0.0))
+        return run
+
+    sizes = [s for s in k_prefixes if 0 < s < k] + [k]
+    if len(sizes) == 1:
+        res = law_on(k)(act)
+    else:
+        which = jnp.sum(jnp.minimum(n_touch, k) > jnp.asarray(sizes[:-1], jnp.int32), dtype=jnp.int32)
+        res = jax.lax.switch(which, [law_on(s) for s in sizes], act)
+    ft, new_shear, new_roll, a_delta, new, to_layer, y_mid = res
+    return PairOut(ft[:, :3], ft[:, 3:], new_shear, new_roll, touch[:cap0], act, n_touch > k, a_delta, new,
+                   to_layer, y_mid)
 
 
 class WallOut(NamedTuple):
@@ -180,9 +251,18 @@ def guards(dem, state: State, pairs: PairOut, wall: WallOut) -> jnp.ndarray:
     return err | jnp.where(pairs.active_over, int(Error.ACTIVE_OVERFLOW), 0)
 
 
-def evaluate(dem, state: State, params) -> State:
-    """Contact forces/torques at the state's positions; updates histories, counts and error bits."""
-    pairs = pair_forces(dem, state, params)
+def evaluate(dem, state: State, params, bounded: bool = False) -> State:
+    """Contact forces/torques at the state's positions; updates histories, counts and error bits.
+    ``bounded``: test only the list's used prefix (single scenes, not under vmap; see
+    :func:`_touching_slots`)."""
+    if bounded:
+        # the list: two prefixes, 1/sqrt(2) and 1/2 of it (a small test each); the law: one
+        # short prefix (a copy of the law: ~2.5 s more to compile on this CPU, and each
+        # further branch costs a first run more than its steps save; BENCHMARKS.md)
+        pairs = pair_forces(dem, state, params, prefix_sizes(state.nbr.idx.shape[1], 512, 2**0.5, 2),
+                            law_prefix(state.pair_active.shape[0]))
+    else:
+        pairs = pair_forces(dem, state, params)
     wall = wall_forces(dem, state, params)
     counts = state.counts + new_contacts(dem, state, pairs, wall)
     err = state.error | guards(dem, state, pairs, wall)

@@ -50,9 +50,10 @@ def kick_drift(dem, state: State, params, loads=None) -> State:
     return state.set(pos=pos, vel=vel, omega=omega, phase=phase, step=state.step + 1)
 
 
-def force_kick(dem, state: State, params, loads=None) -> State:
-    """Forces at t_{n+1} and the second half-kick; flags non-finite motion."""
-    state = forces.evaluate(dem, state, params)
+def force_kick(dem, state: State, params, loads=None, bounded: bool = False) -> State:
+    """Forces at t_{n+1} and the second half-kick; flags non-finite motion (``bounded``:
+    forces.evaluate)."""
+    state = forces.evaluate(dem, state, params, bounded)
     vel, omega = half_kick(dem, state, params, loads)
     bad = ~(jnp.all(jnp.isfinite(state.pos)) & jnp.all(jnp.isfinite(vel)))
     return state.set(vel=vel, omega=omega, error=state.error | jnp.where(bad, int(Error.NONFINITE), 0))

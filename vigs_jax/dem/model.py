@@ -49,6 +49,14 @@ class DEMModel:
         return hash((type(self).__name__, self.scene))
 
     @property
+    def bounded(self) -> bool:
+        """Whether a single scene's step tests only the used prefix of its pair list
+        (the backend's choice, ``_platform.choices().bounded_pairs``; forces.py)."""
+        from .._platform import choices
+
+        return choices().bounded_pairs
+
+    @property
     def n_wall(self) -> int:
         return self.wall_sites.shape[0]
 
@@ -82,7 +90,7 @@ class DEMModel:
         """One DEM step (pure; jit, vmap and grad apply); ``loads``: see integrator.py."""
         state = integrator.kick_drift(self, state, params, loads)
         state = lists.maybe_rebuild(self, state, params)
-        return integrator.force_kick(self, state, params, loads)
+        return integrator.force_kick(self, state, params, loads, bounded=self.bounded)
 
     def advance(self, state: State, params, k: int, loads=None) -> State:
         """``k`` (static or traced) steps."""

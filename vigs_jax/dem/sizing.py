@@ -94,13 +94,15 @@ def occupancy(dem, state: State, params) -> Capacities:
                       cell_occupancy(dem, state, params))
 
 
-def resize(dem, state: State, params, caps: Capacities) -> State:
+def resize(dem, state: State, params, caps: Capacities, fresh=None) -> State:
     """Rebuild the lists now with capacities at least ``caps`` (the one sizing rule,
     see the module docstring; cells None = what the positions need). History is
-    carried over by partner identity; overflow bits are cleared."""
+    carried over by partner identity; overflow bits are cleared. ``fresh``: jax-md's
+    allocation at the state's positions, if the caller has it (allocate)."""
     sc = dem.scene
     allpos = _box_positions(dem, state.pos, state.phase, params)
-    new = dem.nbr_fns.allocate(allpos)  # jax-md sizes the list: occupancy x capacity_multiplier
+    # jax-md sizes the list: occupancy x capacity_multiplier (~0.3-0.9 s of eager operations)
+    new = dem.nbr_fns.allocate(allpos) if fresh is None else fresh
     cells = new.cell_list_capacity
     if cells is not None:  # a static field of the list: every new value is a new program
         cells = _round_up(max(cells, caps.cells or 0), 2)
@@ -126,8 +128,8 @@ def allocate(dem, pos, params, vel=None, omega=None) -> State:
     pos = jnp.asarray(pos, dt)
     zeros = jnp.zeros((n, 3), dt)
     phase = jnp.zeros((3,), dt)
-    allpos = all_positions(dem.wall_sites, pos, phase, params)
-    nbr = dem.nbr_fns.allocate(_box_positions(dem, pos, phase, params))
+    boxed = _box_positions(dem, pos, phase, params)  # shifted into the box: the same distances inside it
+    nbr = dem.nbr_fns.allocate(boxed)
     cap = nbr.idx.shape[1]
     roll = sc.rolling_model == "epsd2"
     empty = lambda c: jnp.zeros((c, 3), dt)  # noqa: E731
@@ -145,10 +147,10 @@ def allocate(dem, pos, params, vel=None, omega=None) -> State:
     # settled paper bed's first chunk 5824 touching slots, ~250 us per step more.)
     i, j = np.asarray(nbr.idx)
     ok = i < dem.spec.n_total
-    p = np.asarray(allpos)
+    p = np.asarray(boxed)
     touching = int(np.sum(np.linalg.norm(p[i[ok]] - p[j[ok]], axis=-1) < 2 * sc.radius))
     want = Capacities(0, max(int(touching * sc.capacity_multiplier), quantize(cap) // 4), n // 2, None)
-    state = resize(dem, state, params, want)
+    state = resize(dem, state, params, want, fresh=nbr)
     state = _evaluate(dem, state, params)
     return state.set(counts=jnp.zeros((5,), jnp.int32))
 
@@ -156,9 +158,16 @@ def allocate(dem, pos, params, vel=None, omega=None) -> State:
 #: What one buffer slot costs per DEM step on this CPU [s] (float32, paper_vdgs, one
 #: core, `benchmarks/profile_dem.py --capacities`, BENCHMARKS.md: pair-list slots ~13 ns,
 #: touching slots ~40 ns, wall candidates ~20 ns), and what a new chunk program costs [s]:
-#: ~0.75 s to trace, lower and load from the persistent cache, ~5.5 s to compile. A
+#: ~0.75-1.1 s to trace, lower and load from the persistent cache, ~5.5-10 s to compile. A
 #: shrink is a new program, so it is made only when the steps left save more than that.
 SLOT_COST = Capacities(13e-9, 40e-9, 20e-9, 0.0)
+#: The same for an empty slot when the step tests only the used prefix of the list and
+#: runs the law on the shortest prefix of touching slots that holds every touching pair
+#: (``DEMModel.bounded``, forces.py): what is left is the coarser prefix, the empty slots'
+#: share of the history arrays and of the rebuild (the touching slots' sort), and the wall
+#: candidates, which have no prefix (measured 2026-12-23 on a machine 1.5x slower than the
+#: one of SLOT_COST: 6.4, 11.6 and 40 ns, scaled here by the ratio of the static costs).
+SLOT_COST_BOUNDED = Capacities(4e-9, 8e-9, 20e-9, 0.0)
 PROGRAM_COST = 3.0
 
 
@@ -187,7 +196,8 @@ def fit(dem, state: State, params, slack: float = 2.0, remaining_steps: int | No
     want = Capacities(int(1.3 * need.pairs * mult), max(int(2.5 * need.active * mult), 128),
                       int(1.3 * need.walls * mult), have.cells)
     if remaining_steps is not None:
-        saved = sum(c * max(h - quantize(max(w, 1)), 0) for c, h, w in zip(SLOT_COST[:3], have[:3], want[:3]))
+        cost = SLOT_COST_BOUNDED if dem.bounded else SLOT_COST
+        saved = sum(c * max(h - quantize(max(w, 1)), 0) for c, h, w in zip(cost[:3], have[:3], want[:3]))
         if saved * remaining_steps < PROGRAM_COST:
             return state
     return resize(dem, state, params, want)
