@@ -185,6 +185,14 @@ def test_pair_forces_on_prefixes_equal_the_whole_list():
             if x is not None:
                 np.testing.assert_array_equal(np.asarray(x), np.asarray(y), err_msg=name)
     assert {u for u, _ in seen} >= {1, 2} and {k for _, k in seen} >= {0, 1}, seen
+    # a list whose used slots are not first (none of ours: e.g. another version's
+    # checkpoint) is tested whole: the prefix is chosen by its last used slot
+    rev = lambda a: None if a is None else a[..., ::-1] if a.ndim == 1 else a[::-1]  # noqa: E731
+    flipped = s.set(nbr=s.nbr.set(idx=s.nbr.idx[:, ::-1]), pair_shear=rev(s.pair_shear),
+                    pair_roll=rev(s.pair_roll), pair_touch=rev(s.pair_touch))
+    w, g = whole(flipped), short(flipped)
+    np.testing.assert_array_equal(np.asarray(w.force), np.asarray(g.force))
+    np.testing.assert_allclose(np.asarray(g.force), np.asarray(short(s).force), rtol=1e-12, atol=1e-15)
 
 
 def test_prefix_sizes():

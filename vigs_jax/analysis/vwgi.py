@@ -225,7 +225,9 @@ def _wt_by_shells(lattice: MeshLattice, pt, r2, vol, hs):
             continue
         hk, r2g = hj[g:], r2[:, lo:hi, None]
         w = jnp.where(r2g <= hk * hk, vol[:, None, None] / support[g:] * jnp.exp(-r2g / (2.0 * hk * hk)), 0.0)
-        wt = wt.at[pt[:, lo:hi].reshape(-1), g:].add(w.reshape(-1, len(hs) - g))
+        # vol may be wider than the positions (a float64 radius of a float32 run): the sum
+        # is in the positions' precision, as the scatter cast it (an error in later jax)
+        wt = wt.at[pt[:, lo:hi].reshape(-1), g:].add(w.reshape(-1, len(hs) - g).astype(dt))
         lo = hi
     return wt[:m]
 

@@ -75,9 +75,9 @@ def _touching_slots(allpos, idx, rad, ntot, k: int, prefixes=()):
     """The touching slots of the list ``idx`` (2, C): touch (C,) bool, act (K,) int32
     their slots in order (empty = C), () int32 how many touch.
 
-    The list is compacted (its used slots come first, cells.py), so with ``prefixes``
-    (ascending static sizes < C) only the shortest prefix that holds every used slot is
-    tested, chosen by ``lax.switch``: the per-step cost follows what the list holds, not
+    The list is compacted (its used slots come first, cells.py and jax-md's allocation),
+    so with ``prefixes`` (ascending static sizes < C) only the shortest prefix that holds
+    every used slot is tested, chosen by ``lax.switch``: the per-step cost follows what the list holds, not
     its capacity (a settled bed's list is 2-3x a fluidised one's; without this the slack
     cost ~13 ns per slot per step on this CPU, or a shrink and a new program). Under
     ``vmap`` a switch runs every branch, so batched steps pass no prefixes."""
@@ -93,7 +93,9 @@ def _touching_slots(allpos, idx, rad, ntot, k: int, prefixes=()):
     sizes = [s for s in prefixes if 0 < s < cap] + [cap]
     if len(sizes) == 1:
         return upto(cap)(idx)
-    used = jnp.sum(idx[0] < ntot, dtype=jnp.int32)
+    # one past the last used slot (= the used count for a compacted list, and still safe
+    # for one that is not, e.g. a checkpoint written by another version)
+    used = jnp.max(jnp.where(idx[0] < ntot, jnp.arange(1, cap + 1, dtype=jnp.int32), 0))
     which = jnp.sum(used > jnp.asarray(sizes[:-1], jnp.int32), dtype=jnp.int32)
     return jax.lax.switch(which, [upto(s) for s in sizes], idx)
 
