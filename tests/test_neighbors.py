@@ -165,6 +165,27 @@ def test_bounded_step_equals_the_whole_list():
         np.testing.assert_array_equal(np.asarray(getattr(a, name)), np.asarray(getattr(b, name)), err_msg=name)
 
 
+def test_bounded_step_gradient_equals_the_whole_list():
+    """Reverse mode through the bounded step (its switches, under jax.checkpoint as
+    vigs_jax.sensitivity does) gives the gradient of the step over every slot, bit for bit."""
+    cfg, dem, p, s = _converging_column()
+    big = dem.reallocate(s, p, factor=16.0)
+
+    def grad_of(bounded):
+        def mean_ke(restitution):
+            q = p.replace(restitution=restitution)
+            def step(x, _):
+                x = integrator.kick_drift(dem, x, q)
+                x = lists.maybe_rebuild(dem, x, q)
+                x = integrator.force_kick(dem, x, q, None, bounded)
+                return x, 0.5 * jnp.sum(x.vel ** 2)
+            return jnp.mean(jax.lax.scan(jax.checkpoint(step), big, None, length=200)[1])
+        return jax.jit(jax.value_and_grad(mean_ke))(p.restitution)
+
+    (va, ga), (vb, gb) = grad_of(True), grad_of(False)
+    assert float(va) == float(vb) and float(ga) == float(gb) and float(ga) != 0.0
+
+
 def test_pair_forces_on_prefixes_equal_the_whole_list():
     """forces.pair_forces with static prefixes of the list and of the touching slots equals
     the evaluation over every slot at every state of a relaxing compressed bed, whose used
