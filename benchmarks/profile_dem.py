@@ -58,14 +58,16 @@ def main(argv=None) -> int:
         return dem.step(s, params), c + need.astype(jnp.int32)
 
     # every loop advances the bed (a loop of a function of a fixed state would be hoisted)
-    def static_step(s):  # every slot of the list and of the touching buffer, as before 2026-12-23
-        s = integrator.kick_drift(dem, s, params)
-        s = lists.maybe_rebuild(dem, s, params)
-        return integrator.force_kick(dem, s, params, None, False) if bounded else integrator.force_kick(dem, s, params)
-
     import inspect
 
-    bounded = "bounded" in inspect.signature(integrator.force_kick).parameters  # absent in older checkouts
+    # every slot of the list and of the touching buffer, as before 2026-12-23 (older
+    # checkouts, timed with PYTHONPATH=OLD, have no ``bounded`` and step that way anyway)
+    static = {"bounded": False} if "bounded" in inspect.signature(integrator.force_kick).parameters else {}
+
+    def static_step(s):
+        s = integrator.kick_drift(dem, s, params)
+        s = lists.maybe_rebuild(dem, s, params)
+        return integrator.force_kick(dem, s, params, None, **static)
     parts = {
         "step (as the driver runs it)": loop(lambda s: dem.step(s, params)),
         "step over every slot (no prefixes)": loop(static_step),

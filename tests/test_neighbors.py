@@ -148,7 +148,7 @@ def test_bounded_step_equals_the_whole_list():
     cfg, dem, p, s = _converging_column()
     big = dem.reallocate(s, p, factor=16.0)
     caps = dem.capacities(big)
-    assert prefix_sizes(caps.pairs, 512, 2**0.5, 2) and law_prefix(caps.active), caps
+    assert prefix_sizes(caps.pairs) and law_prefix(caps.active), caps
 
     def run(bounded, n=400):
         def step(_, c):
@@ -221,8 +221,8 @@ def test_prefix_sizes():
     from vigs_jax.dem.forces import law_prefix, prefix_sizes
 
     assert prefix_sizes(2944, 512, 2**0.5, 3) == (1088, 1472, 2112)
-    assert prefix_sizes(5824, 512, 2**0.5, 2) == (2944, 4160)
-    assert prefix_sizes(600, 512, 2**0.5, 2) == ()           # 600 / sqrt(2) < 512: none
+    assert prefix_sizes(5824) == (2944, 4160) and prefix_sizes(2944) == (1472, 2112)   # the step's
+    assert prefix_sizes(600) == ()           # 600 / sqrt(2) < 512: none
     assert law_prefix(384) == (128,) and law_prefix(2944) == (384,) and law_prefix(200) == ()
 
 

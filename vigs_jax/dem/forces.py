@@ -90,20 +90,28 @@ def _touching_slots(allpos, idx, rad, ntot, k: int, prefixes=()):
             return jnp.pad(t, (0, cap - size)), act.astype(jnp.int32), jnp.sum(t, dtype=jnp.int32)
         return run
 
-    sizes = [s for s in prefixes if 0 < s < cap] + [cap]
-    if len(sizes) == 1:
-        return upto(cap)(idx)
     # one past the last used slot (= the used count for a compacted list, and still safe
     # for one that is not, e.g. a checkpoint written by another version)
-    used = jnp.max(jnp.where(idx[0] < ntot, jnp.arange(1, cap + 1, dtype=jnp.int32), 0))
-    which = jnp.sum(used > jnp.asarray(sizes[:-1], jnp.int32), dtype=jnp.int32)
-    return jax.lax.switch(which, [upto(s) for s in sizes], idx)
+    used = lambda: jnp.max(jnp.where(idx[0] < ntot, jnp.arange(1, cap + 1, dtype=jnp.int32), 0))  # noqa: E731
+    return _on_shortest_prefix(upto, prefixes, cap, used, idx)
 
 
-def prefix_sizes(cap: int, smallest: int = 512, ratio: float = 2.0, most: int = 3) -> tuple:
+def _on_shortest_prefix(make, prefixes, full: int, count, operand):
+    """``make(size)(operand)`` for the shortest of the static ``prefixes`` (ascending; those
+    not below ``full`` are ignored) that holds ``count()`` (a traced count, computed only
+    when there is a choice), chosen by ``lax.switch``; ``make(full)`` without prefixes."""
+    sizes = [s for s in prefixes if 0 < s < full] + [full]
+    if len(sizes) == 1:
+        return make(full)(operand)
+    which = jnp.sum(count() > jnp.asarray(sizes[:-1], jnp.int32), dtype=jnp.int32)
+    return jax.lax.switch(which, [make(s) for s in sizes], operand)
+
+
+def prefix_sizes(cap: int, smallest: int = 512, ratio: float = 2**0.5, most: int = 2) -> tuple:
     """The static prefixes of a buffer of ``cap`` slots that a single scene's step may use:
     ``cap`` divided by powers of ``ratio`` (multiples of 64), at least ``smallest``, at most
-    ``most`` of them (each is a branch of the compiled step)."""
+    ``most`` of them (each is a branch of the compiled step; the defaults are the pair
+    list's, :func:`evaluate`)."""
     sizes = set()
     for e in range(1, most + 1):
         size = -(-int(cap / ratio**e) // 64) * 64
@@ -184,13 +192,8 @@ def pair_forces(dem, state: State, params, prefixes=(), k_prefixes=()) -> PairOu
                     pad(jnp.where(on, 0.5 * (mi[:, 1] + mj[:, 1]), 0.0), 0.0))
         return run
 
-    sizes = [s for s in k_prefixes if 0 < s < k] + [k]
-    if len(sizes) == 1:
-        res = law_on(k)(act)
-    else:
-        which = jnp.sum(jnp.minimum(n_touch, k) > jnp.asarray(sizes[:-1], jnp.int32), dtype=jnp.int32)
-        res = jax.lax.switch(which, [law_on(s) for s in sizes], act)
-    ft, new_shear, new_roll, a_delta, new, to_layer, y_mid = res
+    ft, new_shear, new_roll, a_delta, new, to_layer, y_mid = _on_shortest_prefix(
+        law_on, k_prefixes, k, lambda: jnp.minimum(n_touch, k), act)
     return PairOut(ft[:, :3], ft[:, 3:], new_shear, new_roll, touch[:cap0], act, n_touch > k, a_delta, new,
                    to_layer, y_mid)
 
@@ -261,7 +264,7 @@ def evaluate(dem, state: State, params, bounded: bool = False) -> State:
         # the list: two prefixes, 1/sqrt(2) and 1/2 of it (a small test each); the law: one
         # short prefix (a copy of the law: ~2.5 s more to compile on this CPU, and each
         # further branch costs a first run more than its steps save; BENCHMARKS.md)
-        pairs = pair_forces(dem, state, params, prefix_sizes(state.nbr.idx.shape[1], 512, 2**0.5, 2),
+        pairs = pair_forces(dem, state, params, prefix_sizes(state.nbr.idx.shape[1]),
                             law_prefix(state.pair_active.shape[0]))
     else:
         pairs = pair_forces(dem, state, params)
