@@ -3,7 +3,8 @@
 Each part is jitted as a loop of its own and timed on the same fluidised state (best of
 ``--repeats`` after a warm-up): the whole step as the driver runs it, the step without
 the list check, the contact evaluation, its pair and wall halves, one list rebuild,
-the skin test, and the rebuild rate of the whole step's loop. "No prefixes" is the
+the skin test, and the rebuild rate of the whole step's loop (each part as the driver's step
+runs it: ``bounded`` on CPU, forces.py and lists.py). "No prefixes" is the
 step over every slot of its buffers (the single-scene step tests only the list's used
 prefix and runs the law on the touching slots' shortest prefix, forces.py). Pin it to one core to
 compare with serial LIGGGHTS: ``taskset -c 0 python benchmarks/profile_dem.py --state RUN.h5``.
@@ -63,6 +64,9 @@ def main(argv=None) -> int:
     # every slot of the list and of the touching buffer, as before 2026-12-23 (older
     # checkouts, timed with PYTHONPATH=OLD, have no ``bounded`` and step that way anyway)
     static = {"bounded": False} if "bounded" in inspect.signature(integrator.force_kick).parameters else {}
+    # the rebuild as the driver's step makes it (bounded: the touching slots' sort on their used prefix)
+    step_static = {"bounded": dem.bounded} if static else {}
+    rebuild_static = {"bounded": dem.bounded} if "bounded" in inspect.signature(lists.rebuild).parameters else {}
 
     def static_step(s):
         s = integrator.kick_drift(dem, s, params)
@@ -72,10 +76,11 @@ def main(argv=None) -> int:
         "step (as the driver runs it)": loop(lambda s: dem.step(s, params)),
         "step over every slot (no prefixes)": loop(static_step),
         "step without the list check (stale list: timing only)":
-            loop(lambda s: integrator.force_kick(dem, integrator.kick_drift(dem, s, params), params)),
+            loop(lambda s: integrator.force_kick(dem, integrator.kick_drift(dem, s, params), params, None, **step_static)),
         "kick + drift only": loop(lambda s: integrator.kick_drift(dem, s, params)),
         "step with a rebuild every step": loop(lambda s: integrator.force_kick(
-            dem, lists.rebuild(dem, integrator.kick_drift(dem, s, params), params), params)),
+            dem, lists.rebuild(dem, integrator.kick_drift(dem, s, params), params, **rebuild_static), params,
+            None, **step_static)),
     }
     def us_per_step(fn, st):
         """Best of ``--repeats`` calls after a warm-up, per step [us]."""

@@ -139,8 +139,9 @@ def _converging_column():
 
 
 def test_bounded_step_equals_the_whole_list():
-    """The single-scene step that tests only the used prefix of the pair list and runs the
-    law on the shortest prefix of touching slots (``bounded``, forces.py) gives the same
+    """The single-scene step that tests only the used prefix of the pair list, runs the
+    law on the shortest prefix of touching slots (``bounded``, forces.py) and sorts only the
+    used prefix of the touching slots at a rebuild (lists.rebuild) gives the same
     trajectory, bit for bit, as the step over every slot, on buffers with a settled bed's
     slack."""
     from vigs_jax.dem.forces import law_prefix, prefix_sizes
@@ -148,14 +149,14 @@ def test_bounded_step_equals_the_whole_list():
     cfg, dem, p, s = _converging_column()
     big = dem.reallocate(s, p, factor=16.0)
     caps = dem.capacities(big)
-    assert prefix_sizes(caps.pairs) and law_prefix(caps.active), caps
+    assert prefix_sizes(caps.pairs) and law_prefix(caps.active) and lists.active_prefixes(caps.active), caps
 
     def run(bounded, n=400):
         def step(_, c):
             x, rebuilds = c
             x = integrator.kick_drift(dem, x, p)
             again = lists.needs_rebuild(dem, x, p)
-            x = lists.maybe_rebuild(dem, x, p)
+            x = lists.maybe_rebuild(dem, x, p, bounded)
             return integrator.force_kick(dem, x, p, None, bounded), rebuilds + again
         return jax.jit(lambda x: jax.lax.fori_loop(0, n, step, (x, 0)))(big)
 
@@ -176,7 +177,7 @@ def test_bounded_step_gradient_equals_the_whole_list():
             q = p.replace(restitution=restitution)
             def step(x, _):
                 x = integrator.kick_drift(dem, x, q)
-                x = lists.maybe_rebuild(dem, x, q)
+                x = lists.maybe_rebuild(dem, x, q, bounded)
                 x = integrator.force_kick(dem, x, q, None, bounded)
                 return x, 0.5 * jnp.sum(x.vel ** 2)
             return jnp.mean(jax.lax.scan(jax.checkpoint(step), big, None, length=200)[1])
@@ -322,8 +323,16 @@ def test_remap_of_touching_slots_equals_the_full_remap():
     new_idx = s.nbr.idx[:, perm]
     full = nb.remap_history(s.nbr.idx, new_idx, dem.spec.n_total, hist)
     act = nb.remap_active(s.nbr.idx, s.pair_active, new_idx, dem.spec.n_total, hist)
-    for a, b in zip(jax.tree_util.tree_leaves(full), jax.tree_util.tree_leaves(act)):
-        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    n_act = int(np.sum(np.asarray(s.pair_active) < s.nbr.idx.shape[1]))
+    k = s.pair_active.shape[0]
+    assert n_act + 8 < k
+    # sorted on the shortest prefix of the touching slots that holds them all (the bounded
+    # rebuild's): a prefix of exactly n_act, of fewer (the whole is used) and of more
+    short = [nb.remap_active(s.nbr.idx, s.pair_active, new_idx, dem.spec.n_total, hist, pre)
+             for pre in ((n_act,), (n_act - 4,), (n_act + 8,))]
+    for got in [act] + short:
+        for a, b in zip(jax.tree_util.tree_leaves(full), jax.tree_util.tree_leaves(got)):
+            np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
 
 
 def test_first_true_equals_nonzero():
@@ -394,3 +403,37 @@ def test_fit_shrinks_only_where_the_steps_left_pay_for_a_program():
         small = sizing.fit(dem, big, p, remaining_steps=left)
         assert sizing.capacities(small).pairs < have.pairs
         assert int(np.sum(np.asarray(small.pair_touch))) == int(np.sum(np.asarray(big.pair_touch))) > 0
+
+
+def test_cell_slots_are_what_the_rebuild_grid_holds():
+    """A fresh list (sizing.fresh_list, the allocation: the rebuild's own search, not jax-md's
+    eager allocation) holds the pairs that jax-md's allocation and brute force find, in
+    quantize(found x multiplier) slots; its slots per cell are sized on the rebuild's own
+    grid (cells.py): the fullest cell there times the capacity multiplier, rounded up to 2
+    (jax-md's estimate counts on a grid of its own and gave 10 slots for the settled paper
+    bed, whose fullest cell holds 6), and the rebuild then finds every pair without a cell
+    overflow."""
+    import math
+
+    from vigs_jax.dem import cells, sizing
+
+    cfg, dem, p, s = setup(_bed_config(), _compressed_bed(seed=3))
+    full = sizing.cell_occupancy(dem, s, p)
+    pos = np.asarray(nb.to_box(dem.spec, dem.all_positions(s.pos, s.phase, p)))
+    grid = cells.grid_shape(dem.spec)
+    _, counts = np.unique(np.floor(pos / (np.asarray(dem.spec.box) / grid)).astype(int), axis=0, return_counts=True)
+    assert full == counts.max() >= 3
+    want = 2 * math.ceil(math.ceil(full * dem.scene.capacity_multiplier) / 2)
+    assert s.nbr.cell_list_capacity == want
+    ours = cells.rebuild(dem.spec, s.nbr, jnp.asarray(pos))
+    assert int(ours.error.code) == 0
+    allpos = np.asarray(pos)
+    got = {(int(a), int(b)) for a, b in zip(*np.asarray(ours.idx)) if a < dem.spec.n_total}
+    want_pairs = nb.brute_force_pairs(allpos, dem.spec.n_free, dem.spec.cutoff + dem.spec.skin)
+    assert got == want_pairs
+    fresh = sizing.fresh_list(dem, jnp.asarray(pos))
+    theirs = dem.nbr_fns.allocate(jnp.asarray(pos))
+    as_set = lambda idx: {(int(a), int(b)) for a, b in zip(*np.asarray(idx)) if a < dem.spec.n_total}  # noqa: E731
+    assert as_set(fresh.idx) == as_set(theirs.idx) == want_pairs and int(fresh.error.code) == 0
+    assert fresh.idx.shape[1] == fresh.max_occupancy == sizing.quantize(int(len(want_pairs) * dem.scene.capacity_multiplier))
+    assert fresh.cell_list_capacity == want and (fresh.cell_list_fn, fresh.update_fn) == sizing.list_functions(dem)

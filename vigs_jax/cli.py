@@ -239,8 +239,10 @@ def main(argv=None) -> int:
     r.add_argument("--duration", type=float, help="override time.duration [s]")
     r.add_argument("--precision", choices=("float32", "float64"))
     r.add_argument("--packing", help="reuse a settled packing (.npz or run file)")
-    r.add_argument("--preset", help="accuracy preset: fast | balanced | paper | accurate (docs/speed_accuracy.md). "
-                                    "Dry scenes: all four at the noise floor of the finest setting. Immersed scenes: "
+    r.add_argument("--preset", help="accuracy preset: fast | balanced | paper | accurate | unresolved "
+                                    "(docs/speed_accuracy.md; unresolved: the volume-averaged CFD-DEM tier on an "
+                                    "immersed scene, docs/unresolved.md). "
+                                    "Dry scenes: the first four at the noise floor of the finest setting. Immersed scenes: "
                                     "none is converged in the fluid step (the layer's pumping changes 3.5x from "
                                     "dt_f = 1.5e-4 to 5e-5 s at d/8, docs/coupling_factors.md); fast and balanced "
                                     "measured 85 %% and 69 %% below the E_TK of the finest reference (d/10, 5 DEM "

@@ -236,8 +236,8 @@ def validate_unresolved(s: Sections) -> None:
              f"a cell of >= 1.9 d after rounding to the container's height (now {dx / d:.3g} d)")
     across = math.ceil(2.0 * c.radius / dx - 1e-6)
     _require(across >= 4 and round(c.height / dx) >= 4, "fluid.cell_diameters", fl.cell_diameters,
-             f"cells of {dx:g} m give {across} x {round(c.height / dx)} cells over the container (diameter x "
-             f"height): at least 4 x 4 (the advection stencil reads 3 cells beyond each one)")
+             f"cells that give at least 4 x 4 over the container (diameter x height); cells of {dx:g} m give "
+             f"{across} x {round(c.height / dx)} (the advection stencil reads 3 cells beyond each one)")
     _require(fl.layer == "spheres", "fluid.layer", fl.layer,
              "'spheres' with fluid.model 'unresolved' (the layer's spheres enter its volume fraction)")
     _require(fl.ib_forcing == "cfdem" and fl.ib_iterations == 1 and fl.substeps == 1 and fl.advection_substeps == 1

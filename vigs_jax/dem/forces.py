@@ -9,7 +9,6 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
-import jax
 import jax.numpy as jnp
 from jax_md.partition import PartitionErrorCode as PEC
 
@@ -18,6 +17,7 @@ from . import walls
 from .cells import first_true
 from .contact import contact_forces, elastic_energy, material
 from .layer import all_motion, all_positions
+from .prefix import on_shortest_prefix, prefix_sizes, used_prefix
 from .state import State, sphere_mass
 
 
@@ -53,12 +53,11 @@ class PairOut(NamedTuple):
     touch: jnp.ndarray       # (C,) bool
     active: jnp.ndarray      # (K,) int32 touching slots
     active_over: jnp.ndarray  # () bool: more touching slots than K
-    # of the K touching slots (what the counters and guards need; equal to the whole
+    # over the touching slots (what the counters and guards need; equal to the whole
     # list's as long as the touching slots fit, else the chunk is replayed anyway):
-    delta: jnp.ndarray       # (K,) overlap [m] (-1 where no slot)
-    new: jnp.ndarray         # (K,) bool: the contact began at this evaluation
-    to_layer: jnp.ndarray    # (K,) bool
-    y_mid: jnp.ndarray       # (K,) pair midpoint height [m]
+    new: jnp.ndarray         # (3,) int32 contacts begun at this evaluation: with the layer,
+                             # particle pairs below and above scene.count_split_height
+    max_delta: jnp.ndarray   # () largest overlap [m], 0 if none
 
 
 def _touch_test(allpos, idx, rad, ntot):
@@ -92,33 +91,7 @@ def _touching_slots(allpos, idx, rad, ntot, k: int, prefixes=()):
 
     # one past the last used slot (= the used count for a compacted list, and still safe
     # for one that is not, e.g. a checkpoint written by another version)
-    used = lambda: jnp.max(jnp.where(idx[0] < ntot, jnp.arange(1, cap + 1, dtype=jnp.int32), 0))  # noqa: E731
-    return _on_shortest_prefix(upto, prefixes, cap, used, idx)
-
-
-def _on_shortest_prefix(make, prefixes, full: int, count, operand):
-    """``make(size)(operand)`` for the shortest of the static ``prefixes`` (ascending; those
-    not below ``full`` are ignored) that holds ``count()`` (a traced count, computed only
-    when there is a choice), chosen by ``lax.switch``; ``make(full)`` without prefixes."""
-    sizes = [s for s in prefixes if 0 < s < full] + [full]
-    if len(sizes) == 1:
-        return make(full)(operand)
-    which = jnp.sum(count() > jnp.asarray(sizes[:-1], jnp.int32), dtype=jnp.int32)
-    return jax.lax.switch(which, [make(s) for s in sizes], operand)
-
-
-def prefix_sizes(cap: int, smallest: int = 512, ratio: float = 2**0.5, most: int = 2) -> tuple:
-    """The static prefixes of a buffer of ``cap`` slots that a single scene's step may use:
-    ``cap`` divided by powers of ``ratio`` (multiples of 64), at least ``smallest``, at most
-    ``most`` of them (each is a branch of the compiled step; the defaults are the pair
-    list's, :func:`evaluate`)."""
-    sizes = set()
-    for e in range(1, most + 1):
-        size = -(-int(cap / ratio**e) // 64) * 64
-        if size < smallest:
-            break
-        sizes.add(size)
-    return tuple(sorted(sizes - {cap}))
+    return on_shortest_prefix(upto, prefixes, cap, lambda: used_prefix(idx[0] < ntot), idx)
 
 
 def law_prefix(k: int) -> tuple:
@@ -186,16 +159,18 @@ def pair_forces(dem, state: State, params, prefixes=(), k_prefixes=()) -> PairOu
             ft = jnp.zeros((ntot + 1, 6), dtp).at[seg].add(upd)
             scatter = lambda a: jnp.zeros((cap0,) + a.shape[1:], a.dtype).at[act_k].set(a, mode="drop")  # noqa: E731
             prev = jnp.concatenate([state.pair_touch, jnp.zeros((cap - cap0,), bool)])[sl]
-            pad = lambda a, v: jnp.pad(a, (0, k - size), constant_values=v)  # noqa: E731
-            return (ft[:n], scatter(out.shear), None if out.roll is None else scatter(out.roll),
-                    pad(a_delta, -1.0), pad(on & ~prev, False), pad(on & (aj >= n), False),
-                    pad(jnp.where(on, 0.5 * (mi[:, 1] + mj[:, 1]), 0.0), 0.0))
+            # the counters and the largest overlap over these slots only (not over all K)
+            new, to_layer = on & ~prev, on & (aj >= n)
+            low = jnp.where(on, 0.5 * (mi[:, 1] + mj[:, 1]), 0.0) <= sc.count_split_height
+            begun = jnp.stack([jnp.sum(new & to_layer), jnp.sum(new & ~to_layer & low),
+                               jnp.sum(new & ~to_layer & ~low)]).astype(jnp.int32)
+            return (ft[:n], scatter(out.shear), None if out.roll is None else scatter(out.roll), begun,
+                    jnp.max(a_delta, initial=0.0))
         return run
 
-    ft, new_shear, new_roll, a_delta, new, to_layer, y_mid = _on_shortest_prefix(
+    ft, new_shear, new_roll, begun, max_delta = on_shortest_prefix(
         law_on, k_prefixes, k, lambda: jnp.minimum(n_touch, k), act)
-    return PairOut(ft[:, :3], ft[:, 3:], new_shear, new_roll, touch[:cap0], act, n_touch > k, a_delta, new,
-                   to_layer, y_mid)
+    return PairOut(ft[:, :3], ft[:, 3:], new_shear, new_roll, touch[:cap0], act, n_touch > k, begun, max_delta)
 
 
 class WallOut(NamedTuple):
@@ -232,21 +207,17 @@ def wall_forces(dem, state: State, params) -> WallOut:
 def new_contacts(dem, state: State, pairs: PairOut, wall: WallOut) -> jnp.ndarray:
     """(5,) int32 contacts that began at this evaluation (COUNT_COLUMNS): layer, low and
     high particle pairs (split at scene.count_split_height), side wall, lids."""
-    new_pair = pairs.new
-    low = pairs.y_mid <= dem.scene.count_split_height
-    to_layer = pairs.to_layer
     new_wall = wall.touch & ~state.wall_touch
-    return jnp.stack([
-        jnp.sum(new_pair & to_layer), jnp.sum(new_pair & ~to_layer & low),
-        jnp.sum(new_pair & ~to_layer & ~low), jnp.sum(new_wall & (wall.wall_id == walls.SIDE)),
-        jnp.sum(new_wall & (wall.wall_id != walls.SIDE))]).astype(jnp.int32)
+    return jnp.concatenate([pairs.new, jnp.stack([
+        jnp.sum(new_wall & (wall.wall_id == walls.SIDE)),
+        jnp.sum(new_wall & (wall.wall_id != walls.SIDE))]).astype(jnp.int32)])
 
 
 def guards(dem, state: State, pairs: PairOut, wall: WallOut) -> jnp.ndarray:
     """() int32 error bits of this evaluation: list overflows, overlap, escape."""
     sc = dem.scene
     x, y, z = state.pos[:, 0], state.pos[:, 1], state.pos[:, 2]
-    max_delta = jnp.maximum(jnp.max(pairs.delta, initial=0.0), jnp.max(wall.delta, initial=0.0))
+    max_delta = jnp.maximum(pairs.max_delta, jnp.max(wall.delta, initial=0.0))
     escaped = jnp.any((x * x + z * z > sc.cyl_radius**2) | (y < 0) | (y > sc.cyl_height))
     code = state.nbr.error.code
     err = jnp.where(code & PEC.NEIGHBOR_LIST_OVERFLOW, int(Error.NEIGHBOR_OVERFLOW), 0)

@@ -12,6 +12,7 @@ from ..errors import Error
 from . import cells, walls
 from . import neighbors as nb
 from .layer import all_positions
+from .prefix import prefix_sizes
 from .state import State
 
 
@@ -39,16 +40,27 @@ def rebuild_walls(dem, state: State, capacity: int) -> State:
                      error=err.astype(jnp.int32))
 
 
-def rebuild(dem, state: State, params) -> State:
+def active_prefixes(k: int) -> tuple:
+    """The static prefixes of the K touching slots that a bounded rebuild sorts: quarters
+    (a fluidised paper bed touches ~50-150 pairs; a settled bed's K is 2944)."""
+    return prefix_sizes(k, smallest=64, ratio=4.0, most=2)
+
+
+def rebuild(dem, state: State, params, bounded: bool = False) -> State:
     """Rebuild the pair list (the half-shell search of cells.py, in jax-md's format and
-    capacities) and the wall candidates, carrying the history."""
+    capacities) and the wall candidates, carrying the history. ``bounded`` (a single
+    scene, not under vmap): only the used prefix of the touching slots is sorted to carry
+    the history (prefix.py, neighbors.remap_active), with the same result."""
     allpos = all_positions(dem.wall_sites, state.pos, state.phase, params)
     new = cells.rebuild(dem.spec, state.nbr, nb.to_box(dem.spec, allpos))
     # the history is zero outside the touching slots of the last evaluation: carry those
-    hist = nb.remap_active(state.nbr.idx, state.pair_active, new.idx, dem.spec.n_total, pair_history(state))
+    k = state.pair_active.shape[0]
+    hist = nb.remap_active(state.nbr.idx, state.pair_active, new.idx, dem.spec.n_total, pair_history(state),
+                           active_prefixes(k) if bounded else ())
     state = with_pair_history(state.set(nbr=new), hist)
     return rebuild_walls(dem, state, state.wall_rows.shape[0])
 
 
-def maybe_rebuild(dem, state: State, params) -> State:
-    return jax.lax.cond(needs_rebuild(dem, state, params), lambda s: rebuild(dem, s, params), lambda s: s, state)
+def maybe_rebuild(dem, state: State, params, bounded: bool = False) -> State:
+    return jax.lax.cond(needs_rebuild(dem, state, params), lambda s: rebuild(dem, s, params, bounded),
+                        lambda s: s, state)

@@ -89,7 +89,7 @@ class DEMModel:
     def step(self, state: State, params, loads=None) -> State:
         """One DEM step (pure; jit, vmap and grad apply); ``loads``: see integrator.py."""
         state = integrator.kick_drift(self, state, params, loads)
-        state = lists.maybe_rebuild(self, state, params)
+        state = lists.maybe_rebuild(self, state, params, self.bounded)
         return integrator.force_kick(self, state, params, loads, bounded=self.bounded)
 
     def advance(self, state: State, params, k: int, loads=None) -> State:
@@ -119,7 +119,7 @@ class DEMModel:
             def body(b, sb):
                 take = lambda x: jax.lax.dynamic_index_in_dim(x, b, keepdims=False)  # noqa: E731
                 sm, pm = jax.tree_util.tree_map(take, sb), jax.tree_util.tree_map(take, params)
-                sm = jax.lax.cond(flags[b], lambda x: lists.rebuild(self, x, pm), lambda x: x, sm)
+                sm = jax.lax.cond(flags[b], lambda x: lists.rebuild(self, x, pm, self.bounded), lambda x: x, sm)
                 return jax.tree_util.tree_map(lambda x, y: x.at[b].set(y), sb, sm)
             return jax.lax.fori_loop(0, flags.shape[0], body, sb)
 

@@ -15,6 +15,8 @@ import jax.numpy as jnp
 import numpy as np
 from jax_md import partition, space
 
+from .prefix import on_shortest_prefix, used_prefix
+
 
 class ListSpec(NamedTuple):
     """Static description of the list: sizes, cutoff and the box shift."""
@@ -142,20 +144,29 @@ def remap_rows(old_rows, new_rows, n_rows: int, arrays):
     return jax.tree_util.tree_map(take, arrays)
 
 
-def remap_active(old_idx, active, new_idx, n_total: int, arrays):
+def remap_active(old_idx, active, new_idx, n_total: int, arrays, prefixes=()):
     """:func:`remap_history` for lists whose per-slot arrays are zero outside the
     ``active`` slots ((K,) int32 slot indices, fill = C_old): only those K pairs are
     looked up, so the sort is over K keys instead of C_old (60 against 440 us per
     rebuild on the paper bed: XLA's CPU sort is ~150 ns per key). The contact law
     leaves the history of non-touching slots zero (forces.pair_forces), so the
-    result equals :func:`remap_history`'s (tested)."""
+    result equals :func:`remap_history`'s (tested). ``prefixes`` (static sizes below K,
+    prefix.py): only the shortest prefix of ``active`` that holds its used slots is sorted
+    (a settled bed's K is ~10x a fluidised bed's touching pairs); the result is the same."""
     cap = old_idx.shape[1]
     if cap == 0:  # an empty list (a lone sphere): nothing to carry
         return _zeros(arrays, new_idx.shape[1])
-    on = active < cap
-    slot = jnp.where(on, active, 0)
-    k_old = jnp.where(on, pair_keys(old_idx[:, slot], n_total), jnp.iinfo(jnp.int32).max)
-    return _carry(k_old, slot, new_idx, n_total, arrays)
+
+    def upto(size):
+        def run(act):
+            act = act[:size]
+            on = act < cap
+            slot = jnp.where(on, act, 0)
+            k_old = jnp.where(on, pair_keys(old_idx[:, slot], n_total), jnp.iinfo(jnp.int32).max)
+            return _carry(k_old, slot, new_idx, n_total, arrays)
+        return run
+
+    return on_shortest_prefix(upto, prefixes, active.shape[0], lambda: used_prefix(active < cap), active)
 
 
 def force_rebuild(spec: ListSpec, nbr_fns, nbr, pos, history):

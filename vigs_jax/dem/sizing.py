@@ -19,6 +19,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..errors import OVERFLOW, Error
+from . import cells
 from . import neighbors as nb
 from . import walls
 from .forces import evaluate
@@ -76,13 +77,68 @@ def capacities(state: State) -> Capacities:
                       state.nbr.cell_list_capacity)
 
 
+def _grid_occupancy(dem, boxed: np.ndarray) -> int:
+    """Most spheres in one cell of the pair rebuild's grid (cells.py) at the (N, 3) box
+    positions ``boxed`` [m]."""
+    grid = cells.grid_shape(dem.spec)
+    edge = np.asarray(dem.spec.box, np.float64) / grid
+    idx = np.clip(np.floor(np.asarray(boxed, np.float64) / edge).astype(np.int64), 0, grid - 1)
+    return int(np.unique(idx, axis=0, return_counts=True)[1].max())
+
+
 def cell_occupancy(dem, state: State, params) -> int:
-    """Most spheres in one cell of the cell list now."""
+    """Most spheres in one cell of the pair rebuild's grid (cells.py) now."""
     if state.nbr.cell_size is None:
         return 0
-    pos = np.asarray(_box_positions(dem, state.pos, state.phase, params))
-    _, counts = np.unique(np.floor(pos / state.nbr.cell_size).astype(np.int64), axis=0, return_counts=True)
-    return int(counts.max())
+    return _grid_occupancy(dem, np.asarray(_box_positions(dem, state.pos, state.phase, params)))
+
+
+def _search(dem, pos, cell_slots: int, slots: int):
+    grid = cells.grid_shape(dem.spec)
+    return cells.pairs_within(pos, dem.spec.n_free, dem.spec.cutoff + dem.spec.skin, grid,
+                              np.asarray(dem.spec.box, np.float64) / grid, cell_slots, slots)
+
+
+_search_jit = jax.jit(_search, static_argnums=(0, 2, 3))
+
+
+def list_functions(dem):
+    """The (cell_list_fn, update_fn) static fields of every list of this model: jax-md's
+    cell list on the rebuild's box and cutoff, and jax-md's update (made once per model,
+    so that every list has the same tree structure: one program per shape)."""
+    from jax_md import partition
+
+    return dem._canonical.setdefault("fns", (
+        partition.cell_list(jnp.asarray(dem.spec.box), dem.spec.cutoff + dem.spec.skin, dem.scene.capacity_multiplier),
+        dem.nbr_fns.update))
+
+
+def fresh_list(dem, boxed, min_pairs: int = 0, min_cells: int = 0):
+    """A jax-md OrderedSparse NeighborList at the box positions ``boxed`` (N_total, 3) [m],
+    found by the rebuild's own half-shell search (cells.py) in two compiled programs (a
+    count, then the list): jax-md's allocation is ~50 eager operations, ~0.8 s of a short
+    run even with their programs cached. Slots: the pairs found times the capacity
+    multiplier, at least ``min_pairs``, quantised; cell slots: the fullest cell of the
+    rebuild's grid times the multiplier, at least ``min_cells``, rounded up to 2 (jax-md's
+    estimate counts on a grid of its own: 10 slots for the settled paper bed, whose fullest
+    cell holds 6; a cell slot is ~1/14 of every rebuild's candidates)."""
+    from jax_md import partition
+
+    spec, mult = dem.spec, dem.scene.capacity_multiplier
+    cell_slots = _round_up(max(int(math.ceil(_grid_occupancy(dem, boxed) * mult)), min_cells, 1), 2)
+    limit = spec.n_total * (spec.n_total - 1) // 2
+    found = int(_search_jit(dem, boxed, cell_slots, 64)[1])   # the count is of every pair
+    slots = min(quantize(max(int(found * mult), min_pairs, 1)), limit)
+    err = partition.PartitionError(jnp.zeros((), jnp.uint8))
+    if slots == 0:  # a lone sphere
+        idx = jnp.full((2, 0), spec.n_total, jnp.int32)
+    else:
+        idx, _, cell_over, pair_over = _search_jit(dem, boxed, cell_slots, slots)
+        err = err.update(partition.PEC.CELL_LIST_OVERFLOW, cell_over).update(
+            partition.PEC.NEIGHBOR_LIST_OVERFLOW, pair_over)
+    cl_fn, update_fn = list_functions(dem)
+    return partition.NeighborList(idx, jnp.asarray(boxed), err, cell_slots, slots, partition.OrderedSparse,
+                                  spec.cutoff + spec.skin, cl_fn, update_fn)
 
 
 def occupancy(dem, state: State, params) -> Capacities:
@@ -97,16 +153,14 @@ def occupancy(dem, state: State, params) -> Capacities:
 def resize(dem, state: State, params, caps: Capacities, fresh=None) -> State:
     """Rebuild the lists now with capacities at least ``caps`` (the one sizing rule,
     see the module docstring; cells None = what the positions need). History is
-    carried over by partner identity; overflow bits are cleared. ``fresh``: jax-md's
-    allocation at the state's positions, if the caller has it (allocate)."""
+    carried over by partner identity; overflow bits are cleared. ``fresh``: a
+    :func:`fresh_list` at the state's positions, if the caller has it (allocate)."""
     sc = dem.scene
     allpos = _box_positions(dem, state.pos, state.phase, params)
-    # jax-md sizes the list: occupancy x capacity_multiplier (~0.3-0.9 s of eager operations)
-    new = dem.nbr_fns.allocate(allpos) if fresh is None else fresh
-    cells = new.cell_list_capacity
-    if cells is not None:  # a static field of the list: every new value is a new program
-        cells = _round_up(max(cells, caps.cells or 0), 2)
-    new = with_capacity(new, max(caps.pairs, new.idx.shape[1]), cells, dem.spec.n_total)
+    new = fresh_list(dem, allpos, caps.pairs, caps.cells or 0) if fresh is None else fresh
+    # the cell slots are a static field of the list: every new value is a new program
+    new = with_capacity(new, max(caps.pairs, new.idx.shape[1]), max(new.cell_list_capacity, caps.cells or 0),
+                        dem.spec.n_total)
     cap = new.idx.shape[1]
     hist = _remap(state.nbr.idx, new.idx, dem.spec.n_total, pair_history(state))
     state = with_pair_history(state.set(nbr=new), hist)
@@ -129,7 +183,7 @@ def allocate(dem, pos, params, vel=None, omega=None) -> State:
     zeros = jnp.zeros((n, 3), dt)
     phase = jnp.zeros((3,), dt)
     boxed = _box_positions(dem, pos, phase, params)  # shifted into the box: the same distances inside it
-    nbr = dem.nbr_fns.allocate(boxed)
+    nbr = fresh_list(dem, boxed)
     cap = nbr.idx.shape[1]
     roll = sc.rolling_model == "epsd2"
     empty = lambda c: jnp.zeros((c, 3), dt)  # noqa: E731
