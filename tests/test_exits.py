@@ -97,3 +97,44 @@ def test_a_signal_after_the_work_is_done_ends_teardown_without_a_traceback(sig, 
            f"os.kill(os.getpid(), {int(sig)}); time.sleep(30)\n")
     r = subprocess.run([sys.executable, "-c", src], capture_output=True, text=True, timeout=60)
     assert r.returncode == code and r.stderr == "", (r.returncode, r.stderr)
+
+
+def test_a_signal_swallowed_by_a_finalizer_is_raised_at_the_next_write():
+    """A signal that lands while Python runs a finalizer raises there, where Python can only
+    print "Exception ignored" and go on (a SIGTERM once left a CI run running for 120 s): the
+    handler records it, the unraisable hook drops it quietly, and the next critical section
+    (a chunk's write) raises it before writing; cli.main clears it once handled."""
+    import gc
+
+    from vigs_jax.outputs import signals
+
+    hook = sys.unraisablehook
+    seen = []
+    sys.unraisablehook = lambda info: seen.append(info)
+    try:
+        sys.unraisablehook = signals._unraisable(sys.unraisablehook)
+
+        class Finalized:
+            def __del__(self):
+                signals._handler(signal.SIGTERM, None)   # the signal arrives in here
+
+        Finalized()
+        gc.collect()
+        assert seen == []                                # dropped quietly, not printed
+        with pytest.raises(signals.Interrupted) as e:
+            with signals.critical():
+                raise AssertionError("the section must not run")
+        assert e.value.exit_code == 143
+        signals.clear()
+        with signals.critical():                         # handled: nothing owed any more
+            pass
+        class Broken:                                    # any other unraisable error still reaches the hook
+            def __del__(self):
+                raise ValueError("x")
+
+        Broken()
+        gc.collect()
+        assert len(seen) == 1 and isinstance(seen[0].exc_value, ValueError)
+    finally:
+        signals.clear()
+        sys.unraisablehook = hook

@@ -346,6 +346,8 @@ def main(argv=None) -> int:
             _hard_exit(4)
         return 4
     except KeyboardInterrupt as e:
+        if guarded:
+            signals.clear()
         code = getattr(e, "exit_code", 130)
         what = "terminated (SIGTERM)" if code == 143 else "interrupted"
         print(f"\nvigs: {what}; the output file holds every complete chunk (none is left if it stopped "

@@ -9,14 +9,23 @@ close the file in their ``finally`` blocks; ``cli.main`` then prints one line an
 ends the process with ``os._exit(128 + signal)`` (130 for SIGINT, 143 for
 SIGTERM): skipping interpreter teardown avoids a crash in the XLA runtime's
 threads at exit (seen as a SIGSEGV in libjax_common.so after a Ctrl-C).
+
+A signal that lands while Python runs a finalizer (a ``__del__``, a weakref callback)
+raises there, where Python cannot propagate it: it prints "Exception ignored" and goes
+on, and the run would not stop (seen once on CI: a SIGTERM, then 120 s of running). So
+the handler also records the signal, the unraisable hook drops that one quietly, and the
+next :func:`critical` section raises it before it writes anything.
 """
 from __future__ import annotations
 
 import contextlib
 import signal
+import sys
 import threading
 
-_state = {"depth": 0, "pending": None}
+#: depth of critical sections; a signal held until they end; a signal raised outside one
+#: and not yet handled (cli.main clears it)
+_state = {"depth": 0, "pending": None, "raised": None}
 
 
 class Interrupted(KeyboardInterrupt):
@@ -33,14 +42,31 @@ def _handler(signum, frame):
         if _state["pending"] is None:
             _state["pending"] = signum
         return
+    _state["raised"] = signum
     raise Interrupted(signum)
+
+
+def _unraisable(hook):
+    def quiet(info):  # an Interrupted swallowed by a finalizer: raised again by critical()
+        if not isinstance(info.exc_value, Interrupted):
+            hook(info)
+    quiet.wrapped = hook
+    return quiet
 
 
 def install() -> None:
     """SIGINT and SIGTERM raise :class:`Interrupted` outside critical sections (main thread only)."""
     if threading.current_thread() is threading.main_thread():
+        clear()
         for s in (signal.SIGINT, signal.SIGTERM):
             signal.signal(s, _handler)
+        if not hasattr(sys.unraisablehook, "wrapped"):
+            sys.unraisablehook = _unraisable(sys.unraisablehook)
+
+
+def clear() -> None:
+    """The signal was handled (cli.main): nothing is held or owed any more."""
+    _state["pending"] = _state["raised"] = None
 
 
 def _quiet_exit(signum, frame):
@@ -61,7 +87,11 @@ def finished() -> None:
 
 @contextlib.contextmanager
 def critical():
-    """A section that a signal does not cut: it is raised when the outermost section ends."""
+    """A section that a signal does not cut: it is raised when the outermost section ends.
+    A signal raised earlier and swallowed (module docstring) is raised here, before the
+    section runs."""
+    if _state["depth"] == 0 and _state["raised"] is not None:
+        raise Interrupted(_state["raised"])
     _state["depth"] += 1
     try:
         yield
@@ -76,4 +106,4 @@ def critical():
         raise Interrupted(s)
 
 
-__all__ = ["Interrupted", "critical", "finished", "install"]
+__all__ = ["Interrupted", "clear", "critical", "finished", "install"]
