@@ -1,8 +1,9 @@
 """The pair-list rebuild of a running bed: a half-shell cell search (traced, no sort).
 
-jax-md sizes and allocates the lists (``neighbors.make_neighbor_fns``: its cell list
-and OrderedSparse format decide the capacities, on the host). The rebuilds inside the
-compiled step, ~30 per 1000 steps on the paper's fluidised bed, are done here instead:
+The lists are jax-md's OrderedSparse NeighborLists (``neighbors.make_neighbor_fns``).
+They are allocated with this search too (``sizing.fresh_list``: a count, then the list, two
+compiled programs instead of jax-md's ~50 eager operations), and the rebuilds inside the
+compiled step, ~30 per 1000 steps on the paper's fluidised bed, are done here as well:
 jax-md's rebuild took 2.6-2.8 ms, most of a 153 us step's 70 us of list upkeep on this
 CPU (its cell list sorts the spheres, every pair is tested from both sides, and its
 compaction is a cumsum over all candidates), this one 0.52 ms for the same pairs
