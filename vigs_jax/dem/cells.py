@@ -63,6 +63,27 @@ def grid_shape(spec) -> np.ndarray:
     return np.maximum(np.floor(np.asarray(spec.box) / (spec.cutoff + spec.skin)).astype(np.int64), 1)
 
 
+def grid(spec) -> tuple:
+    """The rebuild's grid: (3,) cells per axis (:func:`grid_shape`) and (3,) their edges [m]."""
+    shape = grid_shape(spec)
+    return shape, np.asarray(spec.box, np.float64) / shape
+
+
+def fullest_cell(spec, pos) -> int:
+    """Host-side: the most spheres that one cell of the rebuild's grid holds at the (N, 3)
+    box positions ``pos`` [m] (the binning of :func:`cell_table`), for sizing its slots."""
+    shape, edge = grid(spec)
+    cell = np.clip(np.floor(np.asarray(pos, np.float64) / edge).astype(np.int64), 0, shape - 1)
+    return int(np.unique(cell, axis=0, return_counts=True)[1].max())
+
+
+def search(spec, pos, capacity: int, slots: int):
+    """:func:`pairs_within` on the rebuild's grid with the list's cutoff + skin: (idx (2, slots),
+    pairs found, cell overflow, pair overflow) for the (N_total, 3) box positions ``pos`` [m]."""
+    shape, edge = grid(spec)
+    return pairs_within(pos, spec.n_free, spec.cutoff + spec.skin, shape, edge, capacity, slots)
+
+
 def cell_table(pos, grid: np.ndarray, edge, capacity: int):
     """Bin spheres into cells. pos (N, 3) [m] in the box; returns (table (n_cells + 1, capacity)
     int32 sphere ids (N = empty; the last row is the empty cell), cell (N, 3) int32,
@@ -151,10 +172,6 @@ def rebuild(spec, nbr, pos):
     new pairs, reference positions, overflow bits set on its error; capacities unchanged."""
     if nbr.idx.shape[1] == 0:  # an empty list (a lone sphere): only the reference moves
         return nbr.set(reference_position=pos)
-    grid = grid_shape(spec)
-    edge = np.asarray(spec.box, np.float64) / grid
-    cap = int(nbr.cell_list_capacity)
-    idx, _, cell_over, pair_over = pairs_within(pos, spec.n_free, spec.cutoff + spec.skin, grid, edge, cap,
-                                          nbr.idx.shape[1])
+    idx, _, cell_over, pair_over = search(spec, pos, int(nbr.cell_list_capacity), nbr.idx.shape[1])
     err = nbr.error.update(PEC.CELL_LIST_OVERFLOW, cell_over).update(PEC.NEIGHBOR_LIST_OVERFLOW, pair_over)
     return nbr.set(idx=idx.astype(nbr.idx.dtype), reference_position=pos, error=err)

@@ -17,6 +17,7 @@ import math
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax_md import partition
 
 from ..errors import OVERFLOW, Error
 from . import cells
@@ -77,37 +78,22 @@ def capacities(state: State) -> Capacities:
                       state.nbr.cell_list_capacity)
 
 
-def _grid_occupancy(dem, boxed: np.ndarray) -> int:
-    """Most spheres in one cell of the pair rebuild's grid (cells.py) at the (N, 3) box
-    positions ``boxed`` [m]."""
-    grid = cells.grid_shape(dem.spec)
-    edge = np.asarray(dem.spec.box, np.float64) / grid
-    idx = np.clip(np.floor(np.asarray(boxed, np.float64) / edge).astype(np.int64), 0, grid - 1)
-    return int(np.unique(idx, axis=0, return_counts=True)[1].max())
-
-
 def cell_occupancy(dem, state: State, params) -> int:
     """Most spheres in one cell of the pair rebuild's grid (cells.py) now."""
     if state.nbr.cell_size is None:
         return 0
-    return _grid_occupancy(dem, np.asarray(_box_positions(dem, state.pos, state.phase, params)))
+    return cells.fullest_cell(dem.spec, _box_positions(dem, state.pos, state.phase, params))
 
 
-def _search(dem, pos, cell_slots: int, slots: int):
-    grid = cells.grid_shape(dem.spec)
-    return cells.pairs_within(pos, dem.spec.n_free, dem.spec.cutoff + dem.spec.skin, grid,
-                              np.asarray(dem.spec.box, np.float64) / grid, cell_slots, slots)
-
-
-_search_jit = jax.jit(_search, static_argnums=(0, 2, 3))
+# the rebuild's search as an allocation: a program per (cell slots, list slots), cached
+_search_jit = jax.jit(lambda dem, pos, cell_slots, slots: cells.search(dem.spec, pos, cell_slots, slots),
+                      static_argnums=(0, 2, 3))
 
 
 def list_functions(dem):
     """The (cell_list_fn, update_fn) static fields of every list of this model: jax-md's
     cell list on the rebuild's box and cutoff, and jax-md's update (made once per model,
     so that every list has the same tree structure: one program per shape)."""
-    from jax_md import partition
-
     return dem._canonical.setdefault("fns", (
         partition.cell_list(jnp.asarray(dem.spec.box), dem.spec.cutoff + dem.spec.skin, dem.scene.capacity_multiplier),
         dem.nbr_fns.update))
@@ -122,10 +108,8 @@ def fresh_list(dem, boxed, min_pairs: int = 0, min_cells: int = 0):
     rebuild's grid times the multiplier, at least ``min_cells``, rounded up to 2 (jax-md's
     estimate counts on a grid of its own: 10 slots for the settled paper bed, whose fullest
     cell holds 6; a cell slot is ~1/14 of every rebuild's candidates)."""
-    from jax_md import partition
-
     spec, mult = dem.spec, dem.scene.capacity_multiplier
-    cell_slots = _round_up(max(int(math.ceil(_grid_occupancy(dem, boxed) * mult)), min_cells, 1), 2)
+    cell_slots = _round_up(max(int(math.ceil(cells.fullest_cell(spec, boxed) * mult)), min_cells, 1), 2)
     limit = spec.n_total * (spec.n_total - 1) // 2
     found = int(_search_jit(dem, boxed, cell_slots, 64)[1])   # the count is of every pair
     slots = min(quantize(max(int(found * mult), min_pairs, 1)), limit)
